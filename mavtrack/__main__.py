@@ -1,0 +1,5 @@
+import sys
+
+from mavtrack.cli import main
+
+sys.exit(main())

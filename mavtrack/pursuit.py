@@ -1,0 +1,99 @@
+"""A classical guidance baseline: predictive pursuit with speed matching and a standoff.
+
+It sees only the env's observation (Eq. 4), acts through the same normalised action
+space and limits as a learned policy, and is registered as the policy ``pursuit``.
+
+Per step, for every episode in the batch:
+
+1. Reconstruct the UAV state and the target position from the observation
+   (target = UAV + d (sin(phi + psi), cos(phi + psi))).
+2. Estimate the target velocity by an exponential moving average of its displacement.
+3. Predict the target ``lead_s`` seconds ahead and head for that point: the heading
+   command is its bearing, so psi stays near 0 and the psi-change penalty (Eq. 7) small.
+4. Command the speed v* = clip(closing speed + k (d - r_standoff)), capped by the braking
+   bound sqrt(2 a_max (d - r_standoff)) so the UAV never overshoots the standoff circle,
+   and convert (heading, v*) to (omega, n) within the limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.dynamics import UAV_LIMITS, Limits, wrap_angle
+from sim.tracking import ObservationScales, unnormalise_observation
+
+
+@dataclass(frozen=True)
+class PursuitParams:
+    """Gains of the pursuit law (tuned on train-1..5 by ``tools/tune_pursuit.py``)."""
+
+    standoff_m: float = 40.0
+    """Distance the speed law settles at; inside it the UAV only turns and brakes."""
+    speed_gain: float = 0.1
+    """k: commanded closing speed per metre beyond the standoff, 1/s."""
+    lead_s: float = 1.0
+    """How far ahead the target is predicted, s."""
+    velocity_smoothing: float = 0.3
+    """EMA weight of the newest target-displacement sample, in (0, 1]."""
+    brake_margin: float = 0.8
+    """Fraction of a_max assumed for braking in the speed cap."""
+
+
+class PursuitPolicy:
+    """Batched, stateful pursuit controller (see the module docstring)."""
+
+    name = "pursuit"
+
+    def __init__(
+        self,
+        params: PursuitParams = PursuitParams(),
+        limits: Limits = UAV_LIMITS,
+        scales: ObservationScales = ObservationScales(),
+    ) -> None:
+        self.params = params
+        self.limits = limits
+        self.scales = scales
+        self._prev_target: np.ndarray | None = None
+        self._vel: np.ndarray | None = None
+
+    def reset(self, num_envs: int = 1) -> None:
+        """Forget the target-velocity estimate (call at every episode start)."""
+        self._prev_target = None
+        self._vel = np.zeros((num_envs, 2))
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Actions in [-1, 1]^2, shape (N, 2), for observations (N, 6)."""
+        obs = np.atleast_2d(np.asarray(obs, dtype=np.float64))
+        p, lim = self.params, self.limits
+        s = unnormalise_observation(obs, self.scales)
+        uav_xy = np.stack([s["x"], s["y"]], axis=-1)
+        bearing = s["heading"] + s["psi"]
+        target_xy = uav_xy + s["distance"][:, None] * np.stack(
+            [np.sin(bearing), np.cos(bearing)], axis=-1
+        )
+        if self._vel is None or self._vel.shape[0] != obs.shape[0]:
+            self.reset(obs.shape[0])
+        if self._prev_target is not None:
+            sample = (target_xy - self._prev_target) / lim.dt
+            a = p.velocity_smoothing
+            self._vel = (1.0 - a) * self._vel + a * sample
+        self._prev_target = target_xy
+
+        aim = target_xy + self._vel * p.lead_s
+        rel = aim - uav_xy
+        d_aim = np.hypot(rel[:, 0], rel[:, 1])
+        heading_cmd = np.arctan2(rel[:, 0], rel[:, 1])
+        omega = wrap_angle(heading_cmd - s["heading"]) / lim.dt
+
+        los = rel / np.maximum(d_aim, 1e-6)[:, None]
+        closing = np.sum(self._vel * los, axis=-1)  # target speed along the line of sight
+        gap = d_aim - p.standoff_m
+        v_cmd = closing + p.speed_gain * gap
+        v_brake = np.sqrt(2.0 * p.brake_margin * lim.accel_max * np.maximum(gap, 0.0))
+        v_cmd = np.clip(np.minimum(v_cmd, np.maximum(closing, 0.0) + v_brake), 0.0, lim.speed_max)
+        accel = (v_cmd - s["speed"]) / lim.dt
+
+        action = np.stack([omega / lim.turn_rate_max, accel / lim.accel_max], axis=-1)
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
