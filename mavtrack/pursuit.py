@@ -9,7 +9,8 @@ Per step, for every episode in the batch:
    (target = UAV + d (sin(phi + psi), cos(phi + psi))).
 2. Estimate the target velocity by an exponential moving average of its displacement.
 3. Predict the target ``lead_s`` seconds ahead and head for that point: the heading
-   command is its bearing, so psi stays near 0 and the psi-change penalty (Eq. 7) small.
+   command is its bearing (less ``psi_hold`` times the current psi), so psi changes
+   little from step to step and the psi-change penalty (Eq. 7) stays small.
 4. Command the speed v* = clip(closing speed + k (d - r_standoff)), capped by the braking
    bound sqrt(2 a_max (d - r_standoff)) so the UAV never overshoots the standoff circle,
    and convert (heading, v*) to (omega, n) within the limits.
@@ -27,18 +28,26 @@ from sim.tracking import ObservationScales, unnormalise_observation
 
 @dataclass(frozen=True)
 class PursuitParams:
-    """Gains of the pursuit law (tuned on train-1..5 by ``tools/tune_pursuit.py``)."""
+    """Gains of the pursuit law.
 
-    standoff_m: float = 40.0
+    Defaults: the best of a 450-trial random search on train-1..train-5 (never on the
+    test tasks) by ``tools/tune_pursuit.py``, rounded.
+    """
+
+    standoff_m: float = 80.0
     """Distance the speed law settles at; inside it the UAV only turns and brakes."""
-    speed_gain: float = 0.1
+    speed_gain: float = 0.45
     """k: commanded closing speed per metre beyond the standoff, 1/s."""
-    lead_s: float = 1.0
+    lead_s: float = 0.0
     """How far ahead the target is predicted, s."""
-    velocity_smoothing: float = 0.3
+    velocity_smoothing: float = 0.67
     """EMA weight of the newest target-displacement sample, in (0, 1]."""
-    brake_margin: float = 0.8
+    brake_margin: float = 1.0
     """Fraction of a_max assumed for braking in the speed cap."""
+    psi_hold: float = 0.85
+    """kappa in [0, 1]: the heading command is bearing - kappa psi_t, so psi_{t+1} aims
+    at kappa psi_t rather than 0. Eq. 7 penalises the change of psi, not psi itself, so
+    holding part of the current psi halves the penalty of an unpredictable target."""
 
 
 class PursuitPolicy:
@@ -84,7 +93,7 @@ class PursuitPolicy:
         aim = target_xy + self._vel * p.lead_s
         rel = aim - uav_xy
         d_aim = np.hypot(rel[:, 0], rel[:, 1])
-        heading_cmd = np.arctan2(rel[:, 0], rel[:, 1])
+        heading_cmd = np.arctan2(rel[:, 0], rel[:, 1]) - p.psi_hold * s["psi"]
         omega = wrap_angle(heading_cmd - s["heading"]) / lim.dt
 
         los = rel / np.maximum(d_aim, 1e-6)[:, None]

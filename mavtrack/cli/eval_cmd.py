@@ -1,0 +1,148 @@
+"""``mavtrack eval``: roll out a policy on tasks and print the tracking metrics."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+from rich.console import Console
+from rich.table import Table
+
+from mavtrack.cli import CLIError
+from mavtrack.env import EPISODE_STEPS
+from mavtrack.evaluate import EvalResult, evaluate
+from mavtrack.metrics import json_safe
+from mavtrack.policy import BUILTIN_POLICIES, load_policy
+from sim.tasks import TaskFileError, resolve_task
+from sim.tracking import RewardParams
+
+JSON_KEYS = (
+    "mean_return",
+    "std_return",
+    "min_distance",
+    "mean_distance",
+    "fluctuation",
+    "within_fraction",
+    "capture_step",
+    "capture_rate",
+    "episodes",
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "eval",
+        help="evaluate a policy on tasks",
+        description="Roll out a policy for several seeded episodes per task and report the "
+        "tracking metrics (docs/metrics.md). Episode i uses seed SEED+i.",
+    )
+    p.add_argument(
+        "--policy",
+        default="pursuit",
+        help=f"built-in ({', '.join(BUILTIN_POLICIES)}) or a checkpoint / exported policy "
+        "file (default: pursuit)",
+    )
+    p.add_argument(
+        "--task",
+        action="append",
+        help="built-in task name or a .toml task file; repeat for several (default: task1)",
+    )
+    p.add_argument("--episodes", type=int, default=20, help="episodes per task (default: 20)")
+    p.add_argument(
+        "--seed", type=int, default=None, help="first episode seed (default: the task's seed)"
+    )
+    p.add_argument(
+        "--steps", type=int, default=EPISODE_STEPS, help="steps per episode (default: 400)"
+    )
+    p.add_argument(
+        "--band-mode",
+        choices=("band", "eq8"),
+        default="band",
+        help="r_e reading: §4.1 band (default) or Eq. 8 literally",
+    )
+    p.add_argument("--record", metavar="PATH.rrd", help="write the rollouts to a Rerun file")
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=run)
+
+
+def _row(value: object, digits: int = 2) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}"
+    return str(value)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.episodes < 1:
+        raise CLIError("--episodes must be >= 1")
+    if args.steps < 1:
+        raise CLIError("--steps must be >= 1")
+    try:
+        tasks = [resolve_task(t) for t in (args.task or ["task1"])]
+    except (TaskFileError, ValueError) as exc:
+        raise CLIError(str(exc)) from None
+    try:
+        policy = load_policy(args.policy, seed=args.seed)
+    except (ValueError, OSError) as exc:
+        raise CLIError(str(exc)) from None
+    rp = RewardParams(band_mode=args.band_mode)
+    results: list[EvalResult] = []
+    for task in tasks:
+        res = evaluate(
+            policy,
+            task,
+            args.episodes,
+            args.seed,
+            args.steps,
+            rp,
+            keep_rollout=bool(args.record),
+        )
+        results.append(res)
+    if args.record:
+        from mavtrack.recording import record_eval
+
+        for res in results:
+            path = args.record
+            if len(results) > 1:
+                path = path.removesuffix(".rrd") + f"-{res.task}.rrd"
+            record_eval(path, res)
+    if args.json:
+        objs = [
+            {"task": r.task, "policy": r.policy, "seed": r.seed}
+            | {k: r.summary[k] for k in JSON_KEYS}
+            for r in results
+        ]
+        out = objs[0] if len(objs) == 1 else {"results": objs}
+        print(json.dumps(json_safe(out)))
+        return 0
+    table = Table(title=f"policy {results[0].policy}, {args.episodes} episodes per task")
+    for col in (
+        "task",
+        "return",
+        "± std",
+        "min d, m",
+        "mean d, m",
+        "fluct., m",
+        "within D",
+        "capture step",
+        "captured",
+    ):
+        table.add_column(col, justify="right")
+    for r in results:
+        s = r.summary
+        table.add_row(
+            r.task,
+            _row(s["mean_return"]),
+            _row(s["std_return"]),
+            _row(s["min_distance"]),
+            _row(s["mean_distance"]),
+            _row(s["fluctuation"]),
+            _row(s["within_fraction"], 3),
+            _row(s["capture_step"], 1),
+            f"{s['capture_rate']:.0%}",
+        )
+    Console().print(table)
+    if args.record:
+        Console(stderr=True).print(f"recorded to {args.record}")
+    return 0
