@@ -1,13 +1,11 @@
 #!/usr/bin/env bash
-# Install mavtrack with its test extras into the active Python and run the test suite.
-# Used verbatim by the README and by .ci/run.
+# Install mavtrack with its test extras (into .venv unless a virtualenv is active), then
+# lint and run the whole test suite. This is the README's test command; .ci/run calls it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-python -m pip install -q --upgrade pip
-# The CPU build of torch first, so the resolver does not pull a multi-GB CUDA build.
-python -m pip install -q "torch==2.13.0"
-python -m pip install -q -e ".[dev,bench]"
-ruff check .
+bash tools/install.sh dev,bench
+[ -n "${VIRTUAL_ENV:-}" ] || . .venv/bin/activate
+python -m ruff check .
 set +e
 python -m pytest -q "$@"
 rc=$?
