@@ -16,9 +16,8 @@ fi
 export PIP_DISABLE_PIP_VERSION_CHECK=1
 python -m pip install -q --upgrade pip 2>&1 | grep -v '^WARNING: Location' || true
 python -m pip install -q "${TORCH_SPEC:-torch==2.13.0}" 2>&1 | grep -v '^WARNING: Location' || true
-python -c "import torch" || { echo "torch failed to install" >&2; exit 1; }
 spec="."
 [ -n "$extras" ] && spec=".[${extras}]"
 python -m pip install -q -e "$spec" 2>&1 | grep -vE '^WARNING: Location|BuildBackendWarning|^ ' || true
-python -c "import mavtrack, sim" || { echo "mavtrack failed to install" >&2; exit 1; }
+python -c "import torch, mavtrack, sim" || { echo "mavtrack failed to install" >&2; exit 1; }
 echo "mavtrack installed in $(python -c 'import sys; print(sys.prefix)')"
