@@ -116,18 +116,13 @@ def run(args: argparse.Namespace) -> int:
         out = objs[0] if len(objs) == 1 else {"results": objs}
         print(json.dumps(json_safe(out)))
         return 0
-    table = Table(title=f"policy {results[0].policy}, {args.episodes} episodes per task")
-    for col in (
-        "task",
-        "return",
-        "± std",
-        "min d, m",
-        "mean d, m",
-        "fluct., m",
-        "within D",
-        "capture step",
-        "captured",
-    ):
+    table = Table(
+        title=f"policy {results[0].policy}, {args.episodes} episodes per task",
+        caption="d in m; mean d, fluct and in D count from the first capture (d < 100 m); "
+        "capture: mean step; rate: episodes that capture (docs/metrics.md)",
+    )
+    table.add_column("task", no_wrap=True)
+    for col in ("return", "std", "min d", "mean d", "fluct", "in D", "capture", "rate"):
         table.add_column(col, justify="right")
     for r in results:
         s = r.summary
