@@ -1,0 +1,202 @@
+"""Actor and twin-critic networks, stored as stacked ensembles (§4.1, Fig. 6).
+
+Every network here holds ``E`` independent members whose layer weights are stacked as
+``[E, in, out]`` and applied with one ``torch.baddbmm`` per layer. One TD3 agent is
+``E = 1``; Meta-TD3's per-task nets (Table 1, lines 4-5, one copy per task ``T_j``) are
+``E = n_tasks``, so the five inner TD3 updates run as one batched update rather than a
+Python loop over five networks.
+
+Shapes: observations ``[E, B, 6]``, actions ``[E, B, 2]``. A critic ensemble holds
+``n_critics`` Q-functions per agent, stacked critic-major: member ``i * E + e`` is
+``Q_{theta_{i+1}}`` of agent ``e``, so ``Q_{theta_1}`` of all agents is the contiguous
+slice ``[:E]`` (used by the actor step, Eq. 10).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+OBS_DIM = 6
+"""s = [x, y, phi, v, psi, d] (Eq. 4)."""
+ACT_DIM = 2
+"""a = [omega, n] (Eq. 5)."""
+
+
+class EnsembleLinear(nn.Module):
+    """``E`` independent linear layers: ``y[e] = x[e] @ W[e] + b[e]`` in one ``baddbmm``."""
+
+    def __init__(
+        self,
+        members: int,
+        in_features: int,
+        out_features: int,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        super().__init__()
+        # nn.Linear's default init, U(-1/sqrt(in), 1/sqrt(in)), for each member.
+        bound = 1.0 / math.sqrt(in_features)
+        w = torch.empty(members, in_features, out_features).uniform_(
+            -bound, bound, generator=generator
+        )
+        b = torch.empty(members, 1, out_features).uniform_(-bound, bound, generator=generator)
+        self.weight = nn.Parameter(w)
+        self.bias = nn.Parameter(b)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
+def mlp_forward(
+    x: torch.Tensor, params: Sequence[torch.Tensor], tanh_out: bool = False
+) -> torch.Tensor:
+    """ReLU MLP over stacked ``(weight, bias)`` pairs ``params = [W1, b1, W2, b2, ...]``."""
+    out, _ = mlp_forward_cached(x, params, tanh_out)
+    return out
+
+
+def mlp_forward_cached(
+    x: torch.Tensor, params: Sequence[torch.Tensor], tanh_out: bool = False
+) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """The MLP's output and the layer inputs ``[h0, h1, ...]`` that :func:`mlp_backward`
+    needs. Runs in the dtype of ``params`` (bf16 weights give a bf16 forward)."""
+    x = x.to(params[0].dtype)
+    n = len(params) // 2
+    inputs = []
+    for k in range(n):
+        inputs.append(x)
+        x = torch.baddbmm(params[2 * k + 1], x, params[2 * k])
+        if k < n - 1:
+            x = torch.relu(x)
+    if tanh_out:
+        x = torch.tanh(x)
+        inputs.append(x)  # the output, for tanh's derivative 1 - y^2
+    return x, inputs
+
+
+def mlp_backward(
+    params: Sequence[torch.Tensor],
+    inputs: Sequence[torch.Tensor],
+    grad_out: torch.Tensor,
+    tanh_out: bool = False,
+    weight_grads: bool = True,
+    input_grad: bool = False,
+) -> tuple[list[torch.Tensor] | None, torch.Tensor | None]:
+    """Hand-written backward pass of :func:`mlp_forward_cached`.
+
+    Returns fp32 gradients ``[dW1, db1, ...]`` (if ``weight_grads``) and dL/dx (if
+    ``input_grad``). It is the chain rule of a ReLU MLP, one ``bmm`` per product, with
+    no autograd graph: ``dz_k = dh_k * 1[h_k > 0]``, ``dW_k = h_{k-1}^T dz_k``,
+    ``db_k = sum_b dz_k``, ``dh_{k-1} = dz_k W_k^T``. Checked against autograd in tests.
+    """
+    n = len(params) // 2
+    dz = grad_out.to(params[0].dtype)
+    if tanh_out:
+        y = inputs[n]
+        dz = dz * (1 - y * y)
+    grads: list[torch.Tensor] = [grad_out] * (2 * n) if weight_grads else []
+    dx = None
+    for k in range(n - 1, -1, -1):
+        h = inputs[k]
+        if weight_grads:
+            grads[2 * k] = torch.bmm(h.transpose(1, 2), dz).float()
+            grads[2 * k + 1] = dz.sum(dim=1, keepdim=True).float()
+        if k == 0 and not input_grad:
+            break
+        dh = torch.bmm(dz, params[2 * k].transpose(1, 2))
+        if k == 0:
+            dx = dh
+        else:
+            dz = torch.ops.aten.threshold_backward(dh, h, 0)
+    return (grads if weight_grads else None), dx
+
+
+class EnsembleMLP(nn.Module):
+    """A stack of ``members`` ReLU MLPs with layer sizes ``sizes``.
+
+    The parameters never carry autograd graphs (``requires_grad=False``): updates use
+    :func:`mlp_backward` and :class:`mavtrack.learn.optim.FusedAdam`.
+    """
+
+    def __init__(
+        self,
+        members: int,
+        sizes: Sequence[int],
+        tanh_out: bool = False,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        super().__init__()
+        self.members = int(members)
+        self.sizes = tuple(int(s) for s in sizes)
+        self.tanh_out = tanh_out
+        self.layers = nn.ModuleList(
+            EnsembleLinear(members, i, o, generator)
+            for i, o in zip(self.sizes[:-1], self.sizes[1:], strict=True)
+        )
+        self.requires_grad_(False)
+
+    def flat_params(self) -> list[torch.Tensor]:
+        """``[W1, b1, W2, b2, ...]`` in layer order (the fp32 master weights)."""
+        return [t for layer in self.layers for t in (layer.weight, layer.bias)]
+
+    def compute_params(self, dtype: torch.dtype = torch.float32) -> list[torch.Tensor]:
+        """The weights to compute with: the masters, or one bf16 copy of each."""
+        ps = self.flat_params()
+        return ps if dtype == torch.float32 else [p.to(dtype) for p in ps]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return mlp_forward(x, self.flat_params(), self.tanh_out)
+
+
+class Actor(EnsembleMLP):
+    """pi_phi: 6 x 256 x 256 x 2, ReLU, tanh output (§4.1), ``agents`` members."""
+
+    def __init__(
+        self,
+        agents: int = 1,
+        hidden: Sequence[int] = (256, 256),
+        generator: torch.Generator | None = None,
+    ) -> None:
+        super().__init__(agents, (OBS_DIM, *hidden, ACT_DIM), tanh_out=True, generator=generator)
+        self.agents = int(agents)
+
+
+class Critic(EnsembleMLP):
+    """Q_theta_1..Q_theta_n: 8 x 256 x 256 x 1, ReLU, linear output (§4.1), per agent."""
+
+    def __init__(
+        self,
+        agents: int = 1,
+        hidden: Sequence[int] = (256, 256),
+        n_critics: int = 2,
+        generator: torch.Generator | None = None,
+    ) -> None:
+        super().__init__(n_critics * agents, (OBS_DIM + ACT_DIM, *hidden, 1), generator=generator)
+        self.agents = int(agents)
+        self.n_critics = int(n_critics)
+
+    def forward_cached(
+        self, obs: torch.Tensor, action: torch.Tensor, params: Sequence[torch.Tensor]
+    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """All critics ``Q_theta_i(s, a)``: ``[n_critics, E, B]``, and the backward cache."""
+        x = torch.cat([obs, action], dim=-1).repeat(self.n_critics, 1, 1)
+        q, cache = mlp_forward_cached(x, params)
+        return q.view(self.n_critics, self.agents, -1), cache
+
+    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        return self.forward_cached(obs, action, self.flat_params())[0]
+
+    def q1_params(self, params: Sequence[torch.Tensor]) -> list[torch.Tensor]:
+        """The weights of ``Q_theta_1`` of every agent: members ``[:E]``, contiguous views."""
+        return [p[: self.agents] for p in params]
+
+    def q1_cached(
+        self, obs: torch.Tensor, action: torch.Tensor, params: Sequence[torch.Tensor]
+    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """``Q_theta_1(s, a)`` of each agent ``[E, B]`` (Eq. 10, Table 1 line 18)."""
+        x = torch.cat([obs, action], dim=-1)
+        q1, cache = mlp_forward_cached(x, self.q1_params(params))
+        return q1.squeeze(-1), cache

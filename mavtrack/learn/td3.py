@@ -1,0 +1,268 @@
+"""TD3 (Fujimoto et al. 2018; paper §3.1, Eqs. 10-13) and DDPG as its reparameterisation.
+
+Reads top to bottom: the config, then :class:`TD3` with ``act`` (Table 1 line 10) and
+``update`` (lines 13-20 in order: smoothed target action, clipped double-Q target, critic
+MSE, delayed actor step, soft update). DDPG (Lillicrap et al. 2016) is the same update
+with ``policy_delay=1``, no target-policy noise and a single critic (:func:`ddpg_config`).
+
+One :class:`TD3` holds ``agents`` independent agents as stacked ensembles
+(:mod:`mavtrack.learn.nets`): their losses are summed, so each agent's gradient is that of
+its own loss and Adam (elementwise) treats each exactly as if it had its own optimiser.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import torch
+
+from mavtrack.learn.buffers import MultiTaskReplayBuffer, ReplayBatch
+from mavtrack.learn.nets import (
+    ACT_DIM,
+    Actor,
+    Critic,
+    mlp_backward,
+    mlp_forward,
+    mlp_forward_cached,
+)
+from mavtrack.learn.optim import FusedAdam
+
+
+@dataclass
+class TD3Config:
+    """Hyper-parameters of TD3 / DDPG; defaults are the paper's (§4.1) where it gives them."""
+
+    hidden: tuple[int, ...] = (256, 256)
+    """Hidden layer sizes of actor and critics (§4.1: 6x256x256x2 and 8x256x256x1)."""
+    actor_lr: float = 3e-4
+    """Adam learning rate of the actor (§4.1)."""
+    critic_lr: float = 3e-4
+    """Adam learning rate of the critics (§4.1)."""
+    tau: float = 0.005
+    """Soft target update rate (Eq. 13)."""
+    gamma: float = 0.99
+    """Discount factor (Eq. 11)."""
+    exploration_noise: float = 0.2
+    """Std of the Gaussian exploration noise on actions in [-1, 1] (§4.1 sigma, line 10)."""
+    target_noise: float = 0.2
+    """Std of the target-policy smoothing noise (Table 1 line 14); 0 disables it."""
+    target_noise_clip: float = 0.5
+    """Clip of the target-policy noise (Fujimoto et al.)."""
+    policy_delay: int = 2
+    """Critic updates per actor and target update (§4.1 "frequency of 2", line 16)."""
+    n_critics: int = 2
+    """Number of critics; the target uses their minimum (Eq. 11). DDPG: 1."""
+    batch_size: int = 256
+    """Minibatch size N per task (§4.1)."""
+    buffer_size: int = 100_000
+    """Replay capacity per task (§4.1)."""
+    learning_starts: int = 1000
+    """Env steps per task with uniform random actions and no updates (warm-up)."""
+    bf16: bool = False
+    """Run the network maths under bf16 autocast; weights, Adam and losses stay fp32."""
+
+    def __post_init__(self) -> None:
+        self.hidden = tuple(int(h) for h in self.hidden)
+        if self.policy_delay < 1 or self.n_critics < 1 or self.batch_size < 1:
+            raise ValueError("policy_delay, n_critics and batch_size must be >= 1")
+        if not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"tau must be in (0, 1], got {self.tau}")
+
+
+def ddpg_config(**overrides: Any) -> TD3Config:
+    """DDPG as TD3 parameters: actor every step, no target smoothing, one critic."""
+    base = TD3Config(policy_delay=1, target_noise=0.0, n_critics=1)
+    return replace(base, **overrides)
+
+
+def soft_update(target: list[torch.Tensor], online: list[torch.Tensor], tau: float) -> None:
+    """theta_hat <- tau theta + (1 - tau) theta_hat (Eq. 13), one foreach kernel."""
+    torch._foreach_lerp_(target, online, tau)
+
+
+def target_policy_smoothing(
+    next_action: torch.Tensor, eps: torch.Tensor, noise_clip: float
+) -> torch.Tensor:
+    """a~ = clip(pi_phi_hat(s') + clip(eps, -c, c), -1, 1) (Table 1 line 14)."""
+    return (next_action + eps.clamp(-noise_clip, noise_clip)).clamp(-1.0, 1.0)
+
+
+def td_target(
+    reward: torch.Tensor, terminated: torch.Tensor, q_next: torch.Tensor, gamma: float
+) -> torch.Tensor:
+    """y = r + gamma (1 - terminated) min_i Q_hat_i(s', a~) (Eq. 11, clipped double-Q).
+
+    ``q_next`` is ``[n_critics, ...]``. Only a true termination stops bootstrapping; a
+    time-limit truncation is not stored as one, so it bootstraps.
+    """
+    min_q_next_target = q_next.amin(dim=0)
+    return reward + gamma * (1.0 - terminated) * min_q_next_target
+
+
+class TD3:
+    """``agents`` independent TD3 agents stacked as ensembles (one per task or seed).
+
+    Gradients are computed by the networks' hand-written backward passes
+    (:func:`mavtrack.learn.nets.mlp_backward`), not autograd: the update is a fixed
+    sequence of batched matmuls, the actor step never forms critic weight gradients, and
+    under ``bf16`` each weight is cast once per update.
+
+    :param config: hyper-parameters.
+    :param agents: number of stacked agents E.
+    :param seed: seeds network init and the agent's noise generator.
+    """
+
+    def __init__(self, config: TD3Config, agents: int = 1, seed: int = 0) -> None:
+        self.config = config
+        self.agents = int(agents)
+        init = torch.Generator().manual_seed(int(seed))
+        c = config
+        # Table 1 lines 3-5: online nets, and target nets as copies of them.
+        self.actor = Actor(agents, c.hidden, generator=init)
+        self.critic = Critic(agents, c.hidden, c.n_critics, generator=init)
+        self.actor_target = Actor(agents, c.hidden)
+        self.critic_target = Critic(agents, c.hidden, c.n_critics)
+        self.actor_target.load_state_dict(self.actor.state_dict())
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.actor_opt = FusedAdam(self.actor.flat_params(), c.actor_lr)
+        self.critic_opt = FusedAdam(self.critic.flat_params(), c.critic_lr)
+        self.generator = torch.Generator().manual_seed(int(seed) + 1)
+        self.n_updates = 0
+        self.dtype = torch.bfloat16 if c.bf16 else torch.float32
+        self._online = [*self.actor.flat_params(), *self.critic.flat_params()]
+        self._target = [*self.actor_target.flat_params(), *self.critic_target.flat_params()]
+        self.last_losses: dict[str, torch.Tensor] = {}
+
+    # ---- Table 1 line 10: a ~ pi_phi(s) + eps, eps ~ N(0, sigma) --------------------------
+    def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
+        """Actions ``[E, 2]`` in [-1, 1] for one observation per agent ``[E, 6]``."""
+        s = torch.as_tensor(np.asarray(obs, dtype=np.float32)).view(self.agents, 1, -1)
+        a = self.actor(s).view(self.agents, ACT_DIM)
+        if explore and self.config.exploration_noise > 0:
+            eps = torch.randn(a.shape, generator=self.generator)
+            a = (a + self.config.exploration_noise * eps).clamp_(-1.0, 1.0)
+        return a.numpy()
+
+    def random_actions(self) -> np.ndarray:
+        """Uniform actions ``[E, 2]`` for the warm-up, from the agent's generator."""
+        return (torch.rand(self.agents, ACT_DIM, generator=self.generator) * 2 - 1).numpy()
+
+    # ---- Table 1 lines 13-20 ---------------------------------------------------------------
+    def update(self, batch: ReplayBatch) -> None:
+        """One TD3 update of every agent on its own minibatch ``[E, B, ...]`` (line 13)."""
+        c = self.config
+        s, a, r, s_next, terminated = batch
+        n_batch = s.shape[1]
+        # Line 14: a~ = pi_phi_hat(s') + clip(eps, -c, c); y = r + gamma min_i Q_hat_i(s', a~)
+        actor_target_w = self.actor_target.compute_params(self.dtype)
+        next_a = mlp_forward(s_next, actor_target_w, tanh_out=True).float()
+        if c.target_noise > 0:
+            eps = torch.randn(next_a.shape, generator=self.generator) * c.target_noise
+            next_a = target_policy_smoothing(next_a, eps, c.target_noise_clip)
+        critic_target_w = self.critic_target.compute_params(self.dtype)
+        q_next_target, _ = self.critic_target.forward_cached(s_next, next_a, critic_target_w)
+        next_q_value = td_target(r, terminated, q_next_target.float(), c.gamma)
+        # Line 15 / Eq. 12: L = 1/N sum_j sum_i (y_j - Q_theta_i(s_j, a_j))^2 for each agent,
+        # so dL/dQ_theta_i = 2 (Q_theta_i - y) / N.
+        critic_w = self.critic.compute_params(self.dtype)
+        q, cache = self.critic.forward_cached(s, a, critic_w)
+        td_error = q.float() - next_q_value
+        critic_grads, _ = mlp_backward(
+            critic_w, cache, (2.0 / n_batch) * td_error.view(-1, n_batch, 1)
+        )
+        self.critic_opt.step(critic_grads)
+        self.n_updates += 1
+        self.last_losses["critic_loss"] = td_error.square().mean(dim=-1).sum(dim=0)
+        # Line 16: the actor and the targets every policy_delay critic updates.
+        if self.n_updates % c.policy_delay != 0:
+            return
+        # Lines 17-18 / Eq. 10: ascend J = 1/N sum_j Q_theta_1(s_j, pi_phi(s_j)). The
+        # gradient flows through Q_theta_1 to the action only (no critic weight grads).
+        actor_w = self.actor.compute_params(self.dtype)
+        pi, actor_cache = mlp_forward_cached(s, actor_w, tanh_out=True)
+        critic_w = self.critic.compute_params(self.dtype)  # theta moved in line 15
+        q1_w = self.critic.q1_params(critic_w)
+        q1_pi, q1_cache = self.critic.q1_cached(s, pi, critic_w)
+        grad_q1 = torch.full_like(q1_pi, -1.0 / n_batch).unsqueeze(-1)  # d(-J)/dQ_theta_1
+        _, grad_sa = mlp_backward(q1_w, q1_cache, grad_q1, weight_grads=False, input_grad=True)
+        grad_pi = grad_sa[..., -ACT_DIM:]
+        actor_grads, _ = mlp_backward(actor_w, actor_cache, grad_pi, tanh_out=True)
+        self.actor_opt.step(actor_grads)
+        self.last_losses["actor_loss"] = -q1_pi.float().mean(dim=-1)
+        # Lines 19-20 / Eq. 13: soft update of all target nets.
+        soft_update(self._target, self._online, c.tau)
+
+    def train_step(self, buffer: MultiTaskReplayBuffer) -> None:
+        """Line 13 then :meth:`update`: one minibatch per agent from its task buffer."""
+        self.update(buffer.sample(self.config.batch_size))
+
+    def end_episode(self) -> None:
+        """Nothing to do at an episode boundary (Meta-TD3 may reset here)."""
+
+    def losses(self) -> dict[str, float]:
+        """The last critic and actor losses, averaged over agents."""
+        return {k: float(v.float().mean()) for k, v in self.last_losses.items()}
+
+    # ---- state ------------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "agents": self.agents,
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "generator": self.generator.get_state(),
+            "n_updates": self.n_updates,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if int(state["agents"]) != self.agents:
+            raise ValueError(f"checkpoint has {state['agents']} agents, expected {self.agents}")
+        for name in ("actor", "critic", "actor_target", "critic_target"):
+            check_shapes(getattr(self, name), state[name], name)
+            getattr(self, name).load_state_dict(state[name])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.generator.set_state(state["generator"])
+        self.n_updates = int(state["n_updates"])
+
+    def load_weights(self, actor: dict[str, torch.Tensor], critic: dict[str, torch.Tensor]) -> None:
+        """Start every agent from one agent's weights (fine-tuning, ``--init``).
+
+        ``actor`` has 1 member, ``critic`` ``n_critics`` members (a TD3 checkpoint's
+        agent, or Meta-TD3's meta nets); online and target nets become copies, Adam
+        starts fresh.
+        """
+        for net, target, src in (
+            (self.actor, self.actor_target, actor),
+            (self.critic, self.critic_target, critic),
+        ):
+            for name, p in net.named_parameters():
+                if name not in src:
+                    raise ValueError(f"initial weights lack {name!r}")
+                w = src[name]
+                groups = p.shape[0] // self.agents
+                if w.shape[0] != groups or w.shape[1:] != p.shape[1:]:
+                    raise ValueError(
+                        f"initial weights {name!r} have shape {tuple(w.shape)}, the networks "
+                        f"need {(groups, *p.shape[1:])} (hidden sizes or critic count differ)"
+                    )
+                w = w.unsqueeze(1).expand(groups, self.agents, *w.shape[1:])
+                p.copy_(w.reshape(p.shape))
+            target.load_state_dict(net.state_dict())
+
+
+def check_shapes(net: torch.nn.Module, state: dict[str, torch.Tensor], what: str) -> None:
+    """Raise ValueError if ``state`` does not fit ``net`` exactly."""
+    own = net.state_dict()
+    if set(own) != set(state):
+        raise ValueError(f"{what}: parameter names differ from the configured network")
+    for k, v in own.items():
+        if tuple(state[k].shape) != tuple(v.shape):
+            raise ValueError(
+                f"{what}.{k}: checkpoint shape {tuple(state[k].shape)} != {tuple(v.shape)}"
+            )

@@ -1,0 +1,399 @@
+"""The training loop behind ``mavtrack train``: episodes, metrics.csv, checkpoints, resume.
+
+One loop serves all three algorithms. The env is a :class:`TrackingVectorEnv` with one
+sub-env per task (one for TD3/DDPG, n for Meta-TD3), stepped in lockstep; episodes are
+run explicitly (reset at each boundary, never stepping into the autoreset), so every
+stored ``next_obs`` is a real observation and time-limit truncation never cuts
+bootstrapping. Each env step is followed by one update per task (after the warm-up).
+
+Per run folder ``runs/NAME``:
+
+- ``metrics.csv``: one row per episode and task (tracking metrics of
+  :mod:`mavtrack.metrics`, plus steps, updates, wall time and task-updates/s);
+- ``checkpoint.pt``: written atomically every ``checkpoint_every`` episodes and at the
+  end, holding nets, optimisers, replay buffers, generator states and the config;
+- ``policy.pt``: the exported actor at the end (``mavtrack eval --policy``).
+
+Checkpoints are taken at episode boundaries and env seeds derive from (seed, episode),
+so ``resume=True`` continues exactly where the last checkpoint stood: ``metrics.csv``
+rows past it are dropped and those episodes rerun, none lost and none repeated.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from mavtrack.learn.buffers import MultiTaskReplayBuffer
+from mavtrack.learn.checkpoint import (
+    CHECKPOINT_FORMAT,
+    VERSION,
+    CheckpointError,
+    atomic_save,
+    load_file,
+)
+from mavtrack.learn.export import export_policy, weights_from_file
+from mavtrack.learn.meta_td3 import MetaTD3, MetaTD3Config
+from mavtrack.learn.nets import ACT_DIM, OBS_DIM
+from mavtrack.learn.td3 import TD3, TD3Config, ddpg_config
+from mavtrack.metrics import episode_metrics
+from mavtrack.vector_env import TrackingVectorEnv
+from sim.tasks import TRAIN_TASKS, resolve_task
+
+ALGOS: tuple[str, ...] = ("ddpg", "td3", "meta-td3")
+CHECKPOINT_NAME = "checkpoint.pt"
+POLICY_NAME = "policy.pt"
+METRICS_NAME = "metrics.csv"
+METRIC_COLUMNS: tuple[str, ...] = (
+    "episode",
+    "task",
+    "return",
+    "min_distance",
+    "mean_distance",
+    "fluctuation",
+    "within_fraction",
+    "capture_step",
+    "final_distance",
+    "env_steps",
+    "updates",
+    "episode_time_s",
+    "wall_time_s",
+    "updates_per_s",
+    "critic_loss",
+    "actor_loss",
+)
+
+
+@dataclass
+class TrainConfig:
+    """One training run; ``mavtrack train`` builds it from its flags."""
+
+    algo: str = "td3"
+    """``ddpg``, ``td3`` or ``meta-td3``."""
+    tasks: tuple[str, ...] = ()
+    """Task names or .toml paths; default ``task1`` (TD3/DDPG), ``train-1..5`` (Meta-TD3)."""
+    episodes: int = 100
+    """Episodes to train (Meta-TD3: rounds of one episode on every task; docs/algorithm.md)."""
+    seed: int = 0
+    """Seeds net init, noise, replay sampling and env episodes."""
+    out: str = "runs/default"
+    """Run folder."""
+    max_steps: int = 400
+    """Steps per episode (§4.1: 400)."""
+    checkpoint_every: int = 10
+    """Episodes between checkpoints (one is also written at the end)."""
+    threads: int = 1
+    """torch intra-op threads (1 measured fastest on 2 cores; docs/performance.md)."""
+    init: str | None = None
+    """Checkpoint or policy file to start the nets from (fine-tuning)."""
+    agent: dict[str, Any] = field(default_factory=dict)
+    """Overrides of the algorithm's config (:class:`TD3Config` / :class:`MetaTD3Config`)."""
+
+    def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"unknown algo {self.algo!r}; choose from {', '.join(ALGOS)}")
+        if not self.tasks:
+            self.tasks = tuple(TRAIN_TASKS) if self.algo == "meta-td3" else ("task1",)
+        self.tasks = tuple(self.tasks)
+        if self.algo != "meta-td3" and len(self.tasks) != 1:
+            raise ValueError(f"{self.algo} trains on one task, got {len(self.tasks)}")
+        if self.episodes < 0 or self.max_steps < 1 or self.checkpoint_every < 1:
+            raise ValueError("episodes >= 0, max_steps >= 1 and checkpoint_every >= 1 needed")
+
+
+def make_agent_config(algo: str, overrides: dict[str, Any]) -> TD3Config:
+    """The algorithm's config with ``overrides`` (unknown keys raise ValueError)."""
+    cls = MetaTD3Config if algo == "meta-td3" else TD3Config
+    known = {f.name for f in dataclasses.fields(cls)}
+    bad = sorted(set(overrides) - known)
+    if bad:
+        raise ValueError(f"unknown {algo} option(s): {', '.join(bad)}")
+    if algo == "ddpg":
+        return ddpg_config(**overrides)
+    return cls(**overrides)
+
+
+def make_agent(algo: str, config: TD3Config, n_tasks: int, seed: int) -> TD3 | MetaTD3:
+    if algo == "meta-td3":
+        assert isinstance(config, MetaTD3Config)
+        return MetaTD3(config, n_tasks, seed)
+    return TD3(config, agents=1, seed=seed)
+
+
+def episode_seeds(seed: int, episode: int, n_tasks: int) -> list[int]:
+    """Env seeds of one episode: a pure function of (seed, episode), so resume can rerun it."""
+    base = (int(seed) * 1_000_003 + int(episode)) * n_tasks
+    return [base + j for j in range(n_tasks)]
+
+
+def _fmt(v: Any) -> Any:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return f"{v:.6g}" if math.isfinite(v) else ""
+    return v
+
+
+class Trainer:
+    """A training run in ``config.out``; :meth:`run` trains to ``config.episodes``.
+
+    :param config: the run.
+    :param resume: continue from ``out/checkpoint.pt`` instead of starting fresh.
+    """
+
+    def __init__(self, config: TrainConfig, resume: bool = False) -> None:
+        self.config = c = config
+        self.out = Path(c.out)
+        self.ckpt_path = self.out / CHECKPOINT_NAME
+        self.metrics_path = self.out / METRICS_NAME
+        self.agent_config = make_agent_config(c.algo, c.agent)
+        self.tasks = [resolve_task(t) for t in c.tasks]
+        self.n_tasks = len(self.tasks)
+        self.agent = make_agent(c.algo, self.agent_config, self.n_tasks, c.seed)
+        ac = self.agent_config
+        self.buffer = MultiTaskReplayBuffer(
+            self.n_tasks, ac.buffer_size, OBS_DIM, ACT_DIM, seed=c.seed
+        )
+        self.env = TrackingVectorEnv(tasks=self.tasks, max_steps=c.max_steps)
+        self.episodes_done = 0
+        self.env_steps = 0
+        self.wall_time_s = 0.0
+        self.warmup_with_policy = False
+        if resume:
+            self._resume()
+        else:
+            if self.ckpt_path.exists() or self.metrics_path.exists():
+                raise ValueError(
+                    f"{self.out} already holds a run: resume it (--resume) or choose another "
+                    "output folder"
+                )
+            if c.init:
+                self._init_from(c.init)
+
+    # ---- setup ------------------------------------------------------------------------------
+    def _init_from(self, path: str) -> None:
+        """Fine-tuning: TD3/DDPG nets start from a checkpoint's (meta-)policy."""
+        if self.config.algo == "meta-td3":
+            raise ValueError("--init starts TD3 or DDPG from a checkpoint, not Meta-TD3")
+        actor, critic, info = weights_from_file(path)
+        if tuple(info["hidden"]) != tuple(self.agent_config.hidden):
+            raise CheckpointError(
+                f"{path}: networks have hidden sizes {info['hidden']}, this run "
+                f"{self.agent_config.hidden}"
+            )
+        assert isinstance(self.agent, TD3)
+        n = self.agent_config.n_critics
+        if critic is None:
+            critic = {k: v for k, v in self.agent.critic.state_dict().items()}
+        elif next(iter(critic.values())).shape[0] < n:
+            raise CheckpointError(f"{path}: has {info['n_critics']} critics, this run needs {n}")
+        else:  # DDPG from a twin-critic checkpoint keeps Q_theta_1
+            critic = {k: v[:n] for k, v in critic.items()}
+        self.agent.load_weights(actor, critic)
+        self.warmup_with_policy = True
+
+    def _checkpoint_config(self) -> dict[str, Any]:
+        d = asdict(self.config)
+        d["tasks"] = list(d["tasks"])
+        return d
+
+    def _resume(self) -> None:
+        obj = load_file(self.ckpt_path, expect=CHECKPOINT_FORMAT)
+        saved = obj["train_config"]
+        mine = self._checkpoint_config()
+        for key in ("algo", "tasks", "seed", "max_steps"):
+            if saved.get(key) != mine[key]:
+                raise CheckpointError(
+                    f"{self.ckpt_path}: cannot resume: {key} is {saved.get(key)!r} in the "
+                    f"checkpoint but {mine[key]!r} now"
+                )
+        if obj["agent_config"] != asdict(self.agent_config):
+            diff = sorted(
+                k
+                for k in asdict(self.agent_config)
+                if obj["agent_config"].get(k) != asdict(self.agent_config)[k]
+            )
+            raise CheckpointError(
+                f"{self.ckpt_path}: cannot resume: agent options differ ({', '.join(diff)})"
+            )
+        try:
+            self.agent.load_state_dict(obj["agent"])
+            self.buffer.load_state_dict(obj["buffer"])
+        except (KeyError, RuntimeError) as exc:
+            raise CheckpointError(f"{self.ckpt_path}: malformed checkpoint: {exc}") from None
+        self.episodes_done = int(obj["episodes_done"])
+        self.env_steps = int(obj["env_steps"])
+        self.wall_time_s = float(obj["wall_time_s"])
+        self.warmup_with_policy = bool(obj["warmup_with_policy"])
+        self._truncate_metrics(self.episodes_done)
+
+    def _truncate_metrics(self, episodes: int) -> None:
+        """Keep metrics rows of episodes < ``episodes`` (later ones were never checkpointed)."""
+        if not self.metrics_path.exists():
+            return
+        with self.metrics_path.open(newline="") as f:
+            rows = [r for r in csv.DictReader(f) if int(r["episode"]) < episodes]
+        tmp = self.metrics_path.with_suffix(".csv.tmp")
+        with tmp.open("w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=METRIC_COLUMNS)
+            w.writeheader()
+            w.writerows(rows)
+        os.replace(tmp, self.metrics_path)
+
+    def save_checkpoint(self) -> Path:
+        atomic_save(
+            {
+                "format": CHECKPOINT_FORMAT,
+                "version": VERSION,
+                "algo": self.config.algo,
+                "train_config": self._checkpoint_config(),
+                "agent_config": asdict(self.agent_config),
+                "episodes_done": self.episodes_done,
+                "env_steps": self.env_steps,
+                "wall_time_s": self.wall_time_s,
+                "warmup_with_policy": self.warmup_with_policy,
+                "agent": self.agent.state_dict(),
+                "buffer": self.buffer.state_dict(),
+            },
+            self.ckpt_path,
+        )
+        return self.ckpt_path
+
+    # ---- the loop ---------------------------------------------------------------------------
+    def run_episode(self) -> list[dict[str, Any]]:
+        """One episode on every task (Table 1 lines 9-27); returns its metrics rows."""
+        c, ac, agent, env, buf = self.config, self.agent_config, self.agent, self.env, self.buffer
+        start = time.perf_counter()
+        obs, _ = env.reset(seed=episode_seeds(c.seed, self.episodes_done, self.n_tasks))
+        distances = np.empty((c.max_steps, self.n_tasks))
+        rewards = np.empty((c.max_steps, self.n_tasks))
+        updates = 0
+        for t in range(c.max_steps):
+            warm = self.env_steps < ac.learning_starts
+            if warm and not self.warmup_with_policy:
+                actions = agent.random_actions()
+            else:
+                actions = agent.act(obs, explore=True)  # line 10
+            next_obs, r, terminated, truncated, info = env.step(actions)  # line 11
+            buf.add(obs, actions, r, next_obs, terminated)  # line 12
+            self.env_steps += 1
+            if not warm:
+                agent.train_step(buf)  # lines 13-24
+                updates += self.n_tasks
+            distances[t], rewards[t] = info["distance"], r
+            obs = next_obs
+            if terminated.any() or truncated.any():
+                if not (terminated | truncated).all() or t + 1 < c.max_steps:
+                    raise RuntimeError("episodes ended early; the loop needs fixed-length episodes")
+                break
+        agent.end_episode()
+        elapsed = time.perf_counter() - start
+        self.wall_time_s += elapsed
+        losses = agent.losses()
+        rows = []
+        for j, task in enumerate(self.tasks):
+            m = episode_metrics(distances[:, j], rewards[:, j])
+            rows.append(
+                {
+                    "episode": self.episodes_done,
+                    "task": task.name,
+                    **{k: m[k] for k in METRIC_COLUMNS[2:8]},
+                    "final_distance": float(distances[-1, j]),
+                    "env_steps": self.env_steps,
+                    "updates": updates // self.n_tasks,
+                    "episode_time_s": elapsed,
+                    "wall_time_s": self.wall_time_s,
+                    "updates_per_s": updates / elapsed if updates else 0.0,
+                    "critic_loss": losses.get("critic_loss"),
+                    "actor_loss": losses.get("actor_loss"),
+                }
+            )
+        self.episodes_done += 1
+        return rows
+
+    def _append_metrics(self, rows: list[dict[str, Any]]) -> None:
+        new = not self.metrics_path.exists()
+        with self.metrics_path.open("a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=METRIC_COLUMNS)
+            if new:
+                w.writeheader()
+            w.writerows({k: _fmt(v) for k, v in r.items()} for r in rows)
+
+    def run(
+        self,
+        progress: bool = False,
+        on_episode: Callable[[Trainer, list[dict[str, Any]]], None] | None = None,
+    ) -> Path:
+        """Train until ``config.episodes``; returns the checkpoint path.
+
+        ``on_episode(trainer, rows)`` is called after each episode's rows are written
+        (tests use it to interrupt a run).
+        """
+        c = self.config
+        torch.set_num_threads(max(1, c.threads))
+        self.out.mkdir(parents=True, exist_ok=True)
+        bar = _Bar(c, self.episodes_done) if progress else None
+        try:
+            while self.episodes_done < c.episodes:
+                rows = self.run_episode()
+                self._append_metrics(rows)
+                if self.episodes_done % c.checkpoint_every == 0 or self.episodes_done == c.episodes:
+                    self.save_checkpoint()
+                if bar:
+                    bar.update(self.episodes_done, rows)
+                if on_episode:
+                    on_episode(self, rows)
+        finally:
+            if bar:
+                bar.close()
+        if not self.ckpt_path.exists():  # episodes == episodes_done at start
+            self.save_checkpoint()
+        export_policy(self.ckpt_path, self.out / POLICY_NAME)
+        return self.ckpt_path
+
+
+class _Bar:
+    """A rich progress bar: episode, return, distance and task-updates/s."""
+
+    def __init__(self, config: TrainConfig, done: int) -> None:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self.progress = Progress(
+            TextColumn(f"[bold]{config.algo}[/]"),
+            BarColumn(),
+            TextColumn("ep {task.completed}/{task.total}"),
+            TextColumn("return {task.fields[ret]}"),
+            TextColumn("d {task.fields[dist]}"),
+            TextColumn("{task.fields[ups]} upd/s"),
+            TimeElapsedColumn(),
+        )
+        self.progress.start()
+        self.task = self.progress.add_task(
+            "train", total=config.episodes, completed=done, ret="-", dist="-", ups="-"
+        )
+
+    def update(self, done: int, rows: list[dict[str, Any]]) -> None:
+        ret = float(np.mean([r["return"] for r in rows]))
+        dist = float(np.mean([r["final_distance"] for r in rows]))
+        ups = rows[0]["updates_per_s"]
+        self.progress.update(
+            self.task, completed=done, ret=f"{ret:8.1f}", dist=f"{dist:6.0f} m", ups=f"{ups:5.0f}"
+        )
+
+    def close(self) -> None:
+        self.progress.stop()
+
+
+def train(config: TrainConfig, resume: bool = False, progress: bool = False) -> Path:
+    """Run (or resume) ``config``; returns the final checkpoint path."""
+    return Trainer(config, resume=resume).run(progress=progress)

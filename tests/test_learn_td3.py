@@ -1,0 +1,161 @@
+"""TD3 / DDPG: hand-written gradients vs autograd, the Eq. 11 target, a full update."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+import torch
+
+from mavtrack.learn.buffers import ReplayBatch
+from mavtrack.learn.nets import Actor, Critic, mlp_backward, mlp_forward_cached
+from mavtrack.learn.optim import FusedAdam
+from mavtrack.learn.td3 import TD3, TD3Config, ddpg_config, target_policy_smoothing, td_target
+
+
+def _autograd_params(net: torch.nn.Module) -> list[torch.Tensor]:
+    return [p.detach().clone().requires_grad_(True) for p in net.flat_params()]
+
+
+@pytest.mark.parametrize("tanh_out", [False, True])
+def test_mlp_backward_matches_autograd(tanh_out: bool) -> None:
+    g = torch.Generator().manual_seed(0)
+    net = Actor(3, (32, 16), generator=g) if tanh_out else Critic(3, (32, 16), 2, generator=g)
+    x = torch.randn(net.members, 7, net.sizes[0], generator=g, dtype=torch.float64)
+    params = [p.double() for p in net.flat_params()]
+    out, cache = mlp_forward_cached(x, params, tanh_out)
+    grad_out = torch.randn(out.shape, generator=g, dtype=torch.float64)
+    grads, dx = mlp_backward(params, cache, grad_out, tanh_out, input_grad=True)
+    ref = [p.clone().requires_grad_(True) for p in params]
+    xr = x.clone().requires_grad_(True)
+    out_ref, _ = mlp_forward_cached(xr, ref, tanh_out)
+    torch.testing.assert_close(out, out_ref.detach())
+    ref_grads = torch.autograd.grad(out_ref, [*ref, xr], grad_out)
+    for mine, theirs in zip([*grads, dx], ref_grads, strict=True):
+        torch.testing.assert_close(mine.double(), theirs, rtol=1e-5, atol=1e-6)
+
+
+def test_fused_adam_matches_torch_adam() -> None:
+    g = torch.Generator().manual_seed(1)
+    p1 = [torch.randn(3, 4, generator=g), torch.randn(3, 1, 4, generator=g)]
+    p2 = [p.clone().requires_grad_(True) for p in p1]
+    mine, ref = FusedAdam(p1, lr=1e-2), torch.optim.Adam(p2, lr=1e-2)
+    for _ in range(5):
+        grads = [torch.randn(p.shape, generator=g) for p in p1]
+        mine.step(grads)
+        for p, gr in zip(p2, grads, strict=True):
+            p.grad = gr.clone()
+        ref.step()
+    for a, b in zip(p1, p2, strict=True):
+        torch.testing.assert_close(a, b.detach())
+
+
+def test_td_target_clipped_double_q_and_termination() -> None:
+    r = torch.tensor([0.5, 0.5, -1.0])
+    q_next = torch.tensor([[1.0, 5.0, 2.0], [3.0, 2.0, -4.0]])  # Q_hat_1, Q_hat_2
+    terminated = torch.tensor([0.0, 1.0, 0.0])
+    y = td_target(r, terminated, q_next, gamma=0.9)
+    # min(1, 3) = 1 -> 0.5 + 0.9; terminated -> r only; min(2, -4) = -4 -> -1 - 3.6
+    torch.testing.assert_close(y, torch.tensor([1.4, 0.5, -4.6]))
+
+
+def test_target_policy_smoothing_clips_noise_and_action() -> None:
+    a = torch.tensor([0.9, 0.0, -0.2, 0.1])
+    eps = torch.tensor([0.8, -0.3, -2.0, 0.45])
+    out = target_policy_smoothing(a, eps, noise_clip=0.5)
+    torch.testing.assert_close(out, torch.tensor([1.0, -0.3, -0.7, 0.55]))
+
+
+def _batch(agents: int, n: int, seed: int = 0, terminated: bool = False) -> ReplayBatch:
+    g = torch.Generator().manual_seed(seed)
+    return ReplayBatch(
+        torch.rand(agents, n, 6, generator=g) * 2 - 1,
+        torch.rand(agents, n, 2, generator=g) * 2 - 1,
+        torch.randn(agents, n, generator=g),
+        torch.rand(agents, n, 6, generator=g) * 2 - 1,
+        torch.full((agents, n), float(terminated)),
+    )
+
+
+@pytest.mark.parametrize("algo", ["td3", "ddpg"])
+def test_update_matches_autograd_reference(algo: str) -> None:
+    """Two updates (critic, then critic + actor + soft update) against an autograd TD3."""
+    base = dict(hidden=(16, 16), batch_size=8)
+    cfg = ddpg_config(**base) if algo == "ddpg" else TD3Config(**base)
+    agent = TD3(cfg, agents=2, seed=3)
+    actor, critic = _autograd_params(agent.actor), _autograd_params(agent.critic)
+    actor_t, critic_t = _autograd_params(agent.actor_target), _autograd_params(agent.critic_target)
+    opt_a, opt_c = torch.optim.Adam(actor, lr=cfg.actor_lr), torch.optim.Adam(critic, lr=3e-4)
+    e = 2
+
+    def q_all(params: list[torch.Tensor], s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([s, a], -1).repeat(cfg.n_critics, 1, 1)
+        return mlp_forward_cached(x, params)[0].view(cfg.n_critics, e, -1)
+
+    for step in range(2):
+        batch = _batch(e, 8, seed=step, terminated=(step == 1))
+        gen = torch.Generator()
+        gen.set_state(agent.generator.get_state())
+        agent.update(batch)
+        s, a, r, s2, term = batch
+        with torch.no_grad():
+            next_a = mlp_forward_cached(s2, actor_t, tanh_out=True)[0]
+            if cfg.target_noise > 0:
+                eps = torch.randn(next_a.shape, generator=gen) * cfg.target_noise
+                next_a = (next_a + eps.clamp(-0.5, 0.5)).clamp(-1, 1)
+            y = r + cfg.gamma * (1 - term) * q_all(critic_t, s2, next_a).amin(0)
+        loss = ((q_all(critic, s, a) - y) ** 2).mean(-1).sum()
+        opt_c.zero_grad()
+        loss.backward()
+        opt_c.step()
+        if (step + 1) % cfg.policy_delay == 0:
+            pi = mlp_forward_cached(s, actor, tanh_out=True)[0]
+            q1 = q_all([p.detach() for p in critic], s, pi)[0]
+            opt_a.zero_grad()
+            (-q1.mean(-1).sum()).backward()
+            opt_a.step()
+            with torch.no_grad():
+                for t, o in zip([*actor_t, *critic_t], [*actor, *critic], strict=True):
+                    t.lerp_(o, cfg.tau)
+        for mine, ref in zip(
+            [*agent.critic.flat_params(), *agent.actor.flat_params()],
+            [*critic, *actor],
+            strict=True,
+        ):
+            torch.testing.assert_close(mine, ref.detach(), rtol=1e-4, atol=1e-6)
+        for mine, ref in zip(agent._target, [*actor_t, *critic_t], strict=True):
+            torch.testing.assert_close(mine, ref, rtol=1e-4, atol=1e-6)
+
+
+def test_ddpg_is_td3_reparameterised() -> None:
+    cfg = ddpg_config()
+    assert (cfg.policy_delay, cfg.target_noise, cfg.n_critics) == (1, 0.0, 1)
+    agent = TD3(ddpg_config(hidden=(8,), batch_size=4), seed=0)
+    before = copy.deepcopy(agent.actor.state_dict())
+    agent.update(_batch(1, 4))
+    assert not torch.equal(before["layers.0.weight"], agent.actor.state_dict()["layers.0.weight"])
+
+
+def test_bf16_update_follows_fp32_direction() -> None:
+    """bf16 maths with fp32 master weights: the same step as fp32, up to rounding."""
+    b = _batch(1, 256)
+    deltas = {}
+    for bf16 in (False, True):
+        agent = TD3(TD3Config(bf16=bf16), seed=0)
+        before = [p.clone() for p in agent._online]
+        for _ in range(4):
+            agent.update(b)
+        assert all(p.dtype == torch.float32 for p in agent._online)
+        deltas[bf16] = torch.cat(
+            [(p - q).flatten() for p, q in zip(agent._online, before, strict=True)]
+        )
+    cos = torch.nn.functional.cosine_similarity(deltas[False], deltas[True], dim=0)
+    assert cos > 0.95, cos
+
+
+def test_act_shapes_and_bounds() -> None:
+    agent = TD3(TD3Config(hidden=(8,)), agents=3)
+    a = agent.act(np.zeros((3, 6), np.float32))
+    assert a.shape == (3, 2) and np.all(np.abs(a) <= 1)
+    assert agent.random_actions().shape == (3, 2)
