@@ -12,7 +12,7 @@ import sys
 
 from mavtrack import __version__
 
-SUBCOMMANDS: tuple[str, ...] = ("eval", "tasks")
+SUBCOMMANDS: tuple[str, ...] = ("eval", "tasks", "train")
 """Modules under ``mavtrack.cli`` (named ``<cmd>_cmd``), in the order ``--help`` lists them."""
 
 
