@@ -1,0 +1,227 @@
+"""``mavtrack sim``: the SITL-style MAVLink vehicle simulator (``docs/sim.md``)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from pathlib import Path
+
+from mavtrack.cli import CLIError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "sim",
+        help="run a MAVLink vehicle + moving target that GCS tools accept as a live copter",
+        description=(
+            "Simulate an ArduPilot-like copter (sysid 1) flying the env's Eq. 1 dynamics at "
+            "fixed altitude, and the task's moving target (sysid 2, GLOBAL_POSITION_INT and "
+            "FOLLOW_TARGET). Like ArduPilot SITL it pushes MAVLink 2 to --udp; see docs/sim.md."
+        ),
+    )
+    link = p.add_argument_group("link")
+    link.add_argument(
+        "--udp",
+        action="append",
+        metavar="HOST:PORT",
+        help="push to this address (udpout semantics; repeatable). "
+        "Default 127.0.0.1:14550 unless only --listen is given",
+    )
+    link.add_argument(
+        "--listen", metavar="[HOST:]PORT", help="also accept clients that send first here"
+    )
+    link.add_argument(
+        "--bind",
+        default="127.0.0.1",
+        metavar="HOST",
+        help="local address of the pushing socket (default %(default)s; use 0.0.0.0 to reach "
+        "other hosts)",
+    )
+    link.add_argument(
+        "--signing-key",
+        metavar="HEX",
+        help="MAVLink 2 signing key, 64 hex digits: sign everything, reject unsigned input",
+    )
+    link.add_argument(
+        "--signing-key-file",
+        type=Path,
+        metavar="FILE",
+        help="read the signing key (64 hex digits) from FILE instead (not visible in ps)",
+    )
+    world = p.add_argument_group("world")
+    world.add_argument(
+        "--task",
+        default="task1",
+        help="built-in task name or a .toml task file (default %(default)s)",
+    )
+    world.add_argument("--seed", type=int, help="target noise seed (default: the task's seed)")
+    world.add_argument(
+        "--target-start",
+        choices=("airborne", "boot"),
+        default="airborne",
+        help="when the target starts moving: when the first takeoff completes (default), "
+        "or at once",
+    )
+    world.add_argument(
+        "--home",
+        default="-35.363261,149.165230,584",
+        metavar="LAT,LON[,ALT]",
+        help="geodetic position of the local NED origin, degrees and metres AMSL "
+        "(default: ArduPilot SITL's CMAC, %(default)s)",
+    )
+    clock = p.add_argument_group("clock and rates")
+    clock.add_argument(
+        "--speedup",
+        default="1",
+        metavar="K",
+        help="simulated seconds per wall second (default %(default)s); 'max' runs as fast as "
+        "the CPU allows",
+    )
+    clock.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="advance only on MAV_CMD_USER_1 (31010) STEP commands, param1 = ticks",
+    )
+    clock.add_argument(
+        "--physics-hz", type=float, default=50.0, help="physics tick rate, Hz (default %(default)g)"
+    )
+    clock.add_argument(
+        "--target-rate",
+        type=float,
+        default=4.0,
+        help="target broadcast rate, Hz (TGT_RATE, default %(default)g)",
+    )
+    clock.add_argument(
+        "--rate",
+        action="append",
+        default=[],
+        metavar="SR0_GROUP=HZ",
+        help="initial stream rate, e.g. SR0_POSITION=10 (repeatable)",
+    )
+    clock.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
+    out = p.add_argument_group("output")
+    out.add_argument("--json", metavar="PATH", help="write the exit summary as JSON ('-': stdout)")
+    out.add_argument("-v", "--verbose", action="store_true", help="log every routine event")
+    out.add_argument("-q", "--quiet", action="store_true", help="log warnings and the summary only")
+    p.set_defaults(func=run)
+
+
+def _signing_key(args: argparse.Namespace) -> bytes | None:
+    from sim.mavlink.dialect import parse_signing_key
+
+    if args.signing_key and args.signing_key_file:
+        raise CLIError("give --signing-key or --signing-key-file, not both")
+    text = args.signing_key
+    if args.signing_key_file:
+        try:
+            text = args.signing_key_file.read_text(encoding="ascii")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise CLIError(f"cannot read {args.signing_key_file}: {exc}") from None
+    if text is None:
+        return None
+    try:
+        return parse_signing_key(text)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+
+
+def build_config(args: argparse.Namespace):
+    """The :class:`sim.mavlink.server.SimConfig` for parsed arguments; CLIError if bad."""
+    from sim.mavlink.geo import GeoPoint
+    from sim.mavlink.link import is_loopback, parse_address
+    from sim.mavlink.server import SimConfig
+    from sim.mavlink.services.telemetry import STREAM_GROUPS
+    from sim.tasks import TaskFileError, resolve_task
+
+    try:
+        task = resolve_task(args.task)
+    except (TaskFileError, ValueError) as exc:
+        raise CLIError(str(exc)) from None
+    try:
+        listen = parse_address(args.listen) if args.listen else None
+        push_specs = args.udp if args.udp else ([] if listen else ["127.0.0.1:14550"])
+        push = [parse_address(s) for s in push_specs]
+        home = GeoPoint.parse(args.home)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    for host, _ in push:
+        if is_loopback(args.bind) and not is_loopback(host):
+            raise CLIError(
+                f"--udp {host} is not a loopback address; the pushing socket binds to "
+                f"{args.bind}: add --bind 0.0.0.0 (or this host's address) to reach it"
+            )
+    if args.speedup.strip().lower() not in ("max", "inf", "fast"):
+        try:
+            speedup = float(args.speedup)
+        except ValueError:
+            raise CLIError(f"--speedup must be a number or 'max', got {args.speedup!r}") from None
+        if not speedup > 0 or speedup == float("inf"):
+            raise CLIError("--speedup must be a positive number or 'max'")
+    else:
+        speedup = "max"
+    rates: dict[str, float] = {}
+    for item in args.rate:
+        name, sep, value = item.partition("=")
+        name = name.strip().upper()
+        if not sep or name not in STREAM_GROUPS:
+            raise CLIError(f"--rate expects one of {', '.join(STREAM_GROUPS)}=HZ, got {item!r}")
+        try:
+            rates[name] = float(value)
+        except ValueError:
+            raise CLIError(f"--rate {item!r}: not a number") from None
+        if not 0.0 <= rates[name] <= 50.0:
+            raise CLIError(f"--rate {item!r}: rate must be in [0, 50] Hz")
+    if not 0.0 <= args.target_rate <= 50.0:
+        raise CLIError("--target-rate must be in [0, 50] Hz")
+    if not 1.0 <= args.physics_hz <= 1000.0:
+        raise CLIError("--physics-hz must be in [1, 1000]")
+    if args.duration is not None and not args.duration > 0:
+        raise CLIError("--duration must be positive")
+    return SimConfig(
+        task=task,
+        push=push,
+        listen=listen,
+        bind_host=args.bind,
+        speedup=speedup,
+        lockstep=args.lockstep,
+        physics_hz=args.physics_hz,
+        home=home,
+        signing_key=_signing_key(args),
+        seed=args.seed,
+        target_start=args.target_start,
+        target_rate_hz=args.target_rate,
+        duration_s=args.duration,
+        rates_hz=rates,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from sim.mavlink.events import log
+    from sim.mavlink.server import SimServer
+
+    config = build_config(args)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s", "%H:%M:%S"))
+    log.addHandler(handler)
+    log.setLevel(logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO)
+    log.propagate = False
+    try:
+        server = SimServer(config)
+    except OSError as exc:
+        raise CLIError(str(exc)) from None
+    print(server.status_line(), file=sys.stderr, flush=True)
+    previous = signal.signal(signal.SIGTERM, lambda *_: server.stop("SIGTERM"))
+    try:
+        summary = server.run()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        server.close()
+        log.removeHandler(handler)
+    print(f"mavtrack sim: {summary.one_line()}", file=sys.stderr, flush=True)
+    if args.json == "-":
+        print(summary.to_json())
+    elif args.json:
+        Path(args.json).write_text(summary.to_json() + "\n", encoding="utf-8")
+    return 0

@@ -1,0 +1,113 @@
+"""Simulation clocks, injected into the server so that no logic reads wall time.
+
+All clocks count simulated seconds from 0. The server asks :meth:`Clock.sim_time` how far
+simulated time may advance now, and :meth:`Clock.wall_wait_s` how long to block in
+``select`` before the next physics tick is due.
+
+- :class:`RealTimeClock`: simulated time = ``speedup`` x elapsed wall time (1 = real time).
+- :class:`FastClock`: as fast as the CPU allows; time is whatever has been simulated.
+- :class:`LockstepClock`: advances only when the controller asks (see ``docs/sim.md``).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+
+class Clock:
+    """Interface: how far simulated time may advance, and how long to wait for it."""
+
+    name = "clock"
+    lockstep = False
+
+    def sim_time(self, simulated_s: float) -> float:
+        """Simulated time the server may reach now, given it has simulated ``simulated_s``."""
+        raise NotImplementedError  # pragma: no cover - interface
+
+    def wall_wait_s(self, next_tick_s: float, simulated_s: float) -> float | None:
+        """Wall seconds to wait before ``next_tick_s`` is due; None waits for input."""
+        raise NotImplementedError  # pragma: no cover - interface
+
+    def describe(self) -> str:
+        return self.name
+
+
+class RealTimeClock(Clock):
+    """Simulated time runs ``speedup`` times faster than the injected wall clock."""
+
+    name = "realtime"
+
+    def __init__(self, speedup: float = 1.0, wall: Callable[[], float] = time.monotonic) -> None:
+        if not (math.isfinite(speedup) and speedup > 0):
+            raise ValueError(f"speedup must be a positive number, got {speedup}")
+        self.speedup = float(speedup)
+        self._wall = wall
+        self._wall0 = wall()
+
+    def sim_time(self, simulated_s: float) -> float:
+        return (self._wall() - self._wall0) * self.speedup
+
+    def wall_wait_s(self, next_tick_s: float, simulated_s: float) -> float | None:
+        return max(0.0, next_tick_s / self.speedup - (self._wall() - self._wall0))
+
+    def describe(self) -> str:
+        return "real time" if self.speedup == 1.0 else f"{self.speedup:g}x real time"
+
+
+class FastClock(Clock):
+    """No pacing: the server simulates ``batch_s`` at a time, serving the link in between."""
+
+    name = "fast"
+
+    def __init__(self, batch_s: float = 0.1) -> None:
+        if not batch_s > 0:
+            raise ValueError("batch_s must be positive")
+        self.batch_s = float(batch_s)
+
+    def sim_time(self, simulated_s: float) -> float:
+        return simulated_s + self.batch_s
+
+    def wall_wait_s(self, next_tick_s: float, simulated_s: float) -> float | None:
+        return 0.0
+
+    def describe(self) -> str:
+        return "as fast as possible"
+
+
+class LockstepClock(Clock):
+    """Time advances only by :meth:`request`, called when a STEP command arrives."""
+
+    name = "lockstep"
+    lockstep = True
+
+    def __init__(self) -> None:
+        self.allowed_s = 0.0
+
+    def request(self, seconds: float) -> float:
+        """Allow ``seconds`` more of simulated time; returns the new horizon."""
+        self.allowed_s += seconds
+        return self.allowed_s
+
+    def sim_time(self, simulated_s: float) -> float:
+        return self.allowed_s
+
+    def wall_wait_s(self, next_tick_s: float, simulated_s: float) -> float | None:
+        return 0.0 if next_tick_s <= self.allowed_s + 1e-9 else None
+
+    def describe(self) -> str:
+        return "lockstep (advances on MAV_CMD_USER_1 STEP)"
+
+
+def make_clock(speedup: float | str = 1.0, lockstep: bool = False) -> Clock:
+    """The clock for the CLI's ``--speedup`` (a number or ``max``) and ``--lockstep``."""
+    if lockstep:
+        return LockstepClock()
+    if isinstance(speedup, str):
+        if speedup.strip().lower() in ("max", "inf", "fast"):
+            return FastClock()
+        speedup = float(speedup)
+    if math.isinf(speedup):
+        return FastClock()
+    return RealTimeClock(speedup)

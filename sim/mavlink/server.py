@@ -1,0 +1,561 @@
+"""The ``mavtrack sim`` process: a vehicle (sysid 1) and a target (sysid 2) on one link.
+
+One thread runs everything: wait on the sockets until the next physics tick is due (the
+clock says when), handle every datagram, run the due ticks. Each tick moves the vehicle
+(:class:`~sim.mavlink.vehicle.Vehicle`) and the target
+(:class:`~sim.mavlink.target.TargetEmulator`) and sends what is due in simulated time.
+
+Lockstep protocol (``--lockstep``): simulated time stands still until a COMMAND_LONG
+MAV_CMD_USER_1 (31010, "STEP") arrives with param1 = the number of physics ticks to run
+(a positive integer, at most :data:`MAX_STEP_TICKS`). The ticks run at once, with their
+telemetry, and then the STEP is ACKed MAV_RESULT_ACCEPTED with ``result_param2`` = the
+simulated time in ms. A setpoint sent before a STEP is flown from its first tick.
+Everything else (parameters, commands, REQUEST_MESSAGE) is answered at once, and a
+HEARTBEAT also goes out every wall-clock second so that clients keep the link.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sim.dynamics import SPEED, Limits
+from sim.mavlink.clock import Clock, LockstepClock, make_clock
+from sim.mavlink.dialect import mavlink, new_mav, new_signing
+from sim.mavlink.events import EventLog, log
+from sim.mavlink.geo import DEFAULT_HOME, GeoPoint, ned_to_geo, to_e7
+from sim.mavlink.link import Address, LinkWriter, UdpLink, parse_datagram
+from sim.mavlink.modes import CopterMode
+from sim.mavlink.services.command import (
+    ALREADY_ACKED,
+    CommandReply,
+    CommandRequest,
+    CommandService,
+    finite,
+)
+from sim.mavlink.services.heartbeat import (
+    HEARTBEAT_PERIOD_S,
+    TARGET_COMPID,
+    TARGET_SYSID,
+    VEHICLE_COMPID,
+    VEHICLE_SYSID,
+    target_heartbeat,
+    vehicle_heartbeat,
+)
+from sim.mavlink.services.mission import MISSION_MESSAGES, MissionService
+from sim.mavlink.services.param import ParamService, ParamSpec, ParamTable
+from sim.mavlink.services.setpoint import SetpointService
+from sim.mavlink.services.telemetry import (
+    BUILDERS,
+    DATA_STREAM_GROUPS,
+    DEFAULT_RATES_HZ,
+    STREAM_GROUPS,
+    TelemetryStreams,
+    VehicleSnapshot,
+    rate_due,
+)
+from sim.mavlink.target import TargetEmulator
+from sim.mavlink.vehicle import FORCE_DISARM_MAGIC, Vehicle, VehicleParams
+from sim.tasks import Task, resolve_task
+
+MAV_CMD_STEP = mavlink.MAV_CMD_USER_1
+"""Lockstep STEP command: param1 = physics ticks to run."""
+MAX_STEP_TICKS = 100_000
+
+PARAM_MESSAGES = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
+
+
+@dataclass
+class SimConfig:
+    """Everything ``mavtrack sim`` needs; the CLI flags map one to one."""
+
+    task: str | Task = "task1"
+    """Built-in task name or ``.toml`` path: the vehicle's start and the target's motion."""
+    push: list[Address] = field(default_factory=lambda: [("127.0.0.1", 14550)])
+    """Addresses the link pushes to (udpout semantics)."""
+    listen: Address | None = None
+    """Address that accepts clients that speak first (udpin semantics)."""
+    bind_host: str = "127.0.0.1"
+    """Local address of the pushing socket."""
+    speedup: float | str = 1.0
+    """Simulated seconds per wall second; ``"max"`` runs as fast as possible."""
+    lockstep: bool = False
+    """Advance only on STEP commands (module docstring)."""
+    physics_hz: float = 50.0
+    home: GeoPoint = DEFAULT_HOME
+    """Geodetic position of the local NED origin (HOME_POSITION)."""
+    signing_key: bytes | None = None
+    """32-byte MAVLink 2 signing key: unsigned or badly signed input is rejected."""
+    seed: int | None = None
+    """Target noise seed; default: the task's seed."""
+    target_start: str = "airborne"
+    """``"airborne"``: the target starts moving when the first takeoff completes (its
+    step 0 is the start of an env episode); ``"boot"``: at simulated time 0."""
+    target_rate_hz: float = 4.0
+    duration_s: float | None = None
+    """Stop after this much simulated time (None: run until stopped)."""
+    rates_hz: dict[str, float] = field(default_factory=dict)
+    """Overrides of the SR0_* stream rates."""
+
+
+def make_params(config: SimConfig, limits: Limits) -> ParamTable:
+    """The parameter set: limits, GUID_TIMEOUT, climb/descent, stream and target rates."""
+    v = VehicleParams()
+    specs = [
+        ParamSpec(
+            "GUID_TIMEOUT",
+            v.guid_timeout_s,
+            0.1,
+            60.0,
+            "s",
+            "brake after this long without a setpoint",
+        ),
+        ParamSpec("LIM_SPEED_MAX", limits.speed_max, 0.5, 50.0, "m/s", "Eq. 1 speed bound"),
+        ParamSpec("LIM_ACCEL_MAX", limits.accel_max, 0.1, 20.0, "m/s/s", "Eq. 1 |n| bound"),
+        ParamSpec(
+            "LIM_YAWRATE_MAX", limits.turn_rate_max, 0.1, 10.0, "rad/s", "Eq. 1 |omega| bound"
+        ),
+        ParamSpec("WPNAV_SPEED_UP", v.climb_m_s * 100, 10.0, 1000.0, "cm/s", "takeoff climb rate"),
+        ParamSpec(
+            "WPNAV_SPEED_DN", v.descent_m_s * 100, 10.0, 500.0, "cm/s", "landing descent rate"
+        ),
+        ParamSpec("LAND_SPEED", v.land_m_s * 100, 10.0, 200.0, "cm/s", "final descent rate"),
+        ParamSpec("RTL_SPEED", v.rtl_speed_m_s * 100, 50.0, 2000.0, "cm/s", "RTL horizontal speed"),
+    ]
+    for group in STREAM_GROUPS:
+        rate = config.rates_hz.get(group, DEFAULT_RATES_HZ[group])
+        specs.append(
+            ParamSpec(group, rate, 0.0, 50.0, "Hz", f"rate of {', '.join(STREAM_GROUPS[group])}")
+        )
+    specs.append(
+        ParamSpec("TGT_RATE", config.target_rate_hz, 0.0, 50.0, "Hz", "target broadcast rate")
+    )
+    specs.append(
+        ParamSpec("SYSID_THISMAV", VEHICLE_SYSID, 1, 1, "", "vehicle system id", read_only=True)
+    )
+    return ParamTable(specs)
+
+
+@dataclass
+class SimSummary:
+    """What a run did; printed on exit and written by ``--json``."""
+
+    sim_time_s: float
+    wall_time_s: float
+    ticks: int
+    real_time_factor: float
+    datagrams_in: int
+    messages_in: int
+    messages_out: int
+    events: dict[str, int]
+    vehicle: dict[str, Any]
+    target: dict[str, Any]
+    reason: str
+
+    def to_json(self) -> str:
+        return json.dumps(self.__dict__, indent=2, sort_keys=True)
+
+    def one_line(self) -> str:
+        problems = {k: n for k, n in self.events.items() if not k.startswith(("ack_", "setpoints"))}
+        probs = ", ".join(f"{k}={n}" for k, n in sorted(problems.items())) or "none"
+        v = self.vehicle
+        return (
+            f"stopped ({self.reason}) after {self.sim_time_s:.1f} s simulated in "
+            f"{self.wall_time_s:.1f} s wall ({self.real_time_factor:.1f}x), {self.ticks} ticks; "
+            f"in {self.messages_in} msgs / {self.datagrams_in} datagrams, out {self.messages_out}; "
+            f"vehicle {v['mode']} {'armed' if v['armed'] else 'disarmed'} at "
+            f"N {v['north_m']:.1f} E {v['east_m']:.1f} alt {v['alt_m']:.1f} m; anomalies: {probs}"
+        )
+
+
+class SimServer:
+    """The simulated vehicle and target on a UDP link; :meth:`run` serves until stopped."""
+
+    def __init__(
+        self,
+        config: SimConfig,
+        clock: Clock | None = None,
+        wall: Callable[[], float] = time.monotonic,
+        logger: logging.Logger = log,
+    ) -> None:
+        if not (math.isfinite(config.physics_hz) and 1.0 <= config.physics_hz <= 1000.0):
+            raise ValueError(f"physics rate must be in [1, 1000] Hz, got {config.physics_hz}")
+        if config.target_start not in ("airborne", "boot"):
+            raise ValueError("target_start must be 'airborne' or 'boot'")
+        self.config = config
+        self.task = resolve_task(config.task)
+        self.clock = clock or make_clock(config.speedup, config.lockstep)
+        self.wall = wall
+        self.dt = 1.0 / config.physics_hz
+        self.events = EventLog(logger, wall=wall)
+        self.link = UdpLink(config.push, config.listen, config.bind_host)
+        self.signing = new_signing(config.signing_key)
+        writer = LinkWriter(self.link)
+        self.mav = new_mav(VEHICLE_SYSID, VEHICLE_COMPID, self.signing)
+        self.mav.file = writer
+        self.target_mav = new_mav(TARGET_SYSID, TARGET_COMPID, self.signing)
+        self.target_mav.file = writer
+        self.parser = new_mav(0, 0, self.signing)
+
+        uav_start, _ = self.task.initial_states(np.random.default_rng(0))
+        self.vehicle = Vehicle(uav_start, VehicleParams(limits=self.task.uav_limits))
+        self.target = TargetEmulator(self.task, config.seed)
+        self.params = make_params(config, self.task.uav_limits)
+        self.params.on_change.append(self._apply_param)
+        self.streams = TelemetryStreams({g: self.params.get(g) for g in STREAM_GROUPS})
+        self.commands = CommandService(self.mav, self.events)
+        self.param_service = ParamService(self.mav, self.params, self.events)
+        self.missions = MissionService(self.mav)
+        self.setpoints = SetpointService(self.vehicle, self.events)
+        self._register_commands()
+
+        self.ticks = 0
+        self.datagrams_in = 0
+        self.messages_in = 0
+        self._next_wall_heartbeat = wall()
+        self._stop = threading.Event()
+        self._wall_start = wall()
+        self.stop_reason = "stopped"
+        if self.target_start_boot:
+            self.target.start(0.0, self.vehicle.state)
+
+    # --- configuration ------------------------------------------------------------------
+
+    @property
+    def target_start_boot(self) -> bool:
+        return self.config.target_start == "boot"
+
+    @property
+    def time_s(self) -> float:
+        return self.ticks * self.dt
+
+    def _apply_param(self, name: str, value: float) -> None:
+        vp = self.vehicle.params
+        lim = vp.limits
+        if name == "GUID_TIMEOUT":
+            vp.guid_timeout_s = value
+        elif name == "LIM_SPEED_MAX":
+            vp.limits = Limits(lim.speed_min, value, lim.accel_max, lim.turn_rate_max, lim.dt)
+        elif name == "LIM_ACCEL_MAX":
+            vp.limits = Limits(lim.speed_min, lim.speed_max, value, lim.turn_rate_max, lim.dt)
+        elif name == "LIM_YAWRATE_MAX":
+            vp.limits = Limits(lim.speed_min, lim.speed_max, lim.accel_max, value, lim.dt)
+        elif name == "WPNAV_SPEED_UP":
+            vp.climb_m_s = value / 100.0
+        elif name == "WPNAV_SPEED_DN":
+            vp.descent_m_s = value / 100.0
+        elif name == "LAND_SPEED":
+            vp.land_m_s = value / 100.0
+        elif name == "RTL_SPEED":
+            vp.rtl_speed_m_s = value / 100.0
+        elif name in STREAM_GROUPS:
+            self.streams.set_group_rate(name, value)
+
+    def _register_commands(self) -> None:
+        reg = self.commands.register
+        reg(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, self._cmd_arm)
+        reg(mavlink.MAV_CMD_DO_SET_MODE, self._cmd_set_mode)
+        reg(mavlink.MAV_CMD_NAV_TAKEOFF, lambda r: int(self.vehicle.takeoff(r.param(7))))
+        reg(mavlink.MAV_CMD_NAV_LAND, lambda r: int(self.vehicle.land()))
+        reg(
+            mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+            lambda r: int(self.vehicle.set_mode(CopterMode.RTL)),
+        )
+        reg(mavlink.MAV_CMD_REQUEST_MESSAGE, self._cmd_request_message)
+        reg(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, self._cmd_autopilot_version)
+        reg(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, self._cmd_set_message_interval)
+        reg(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, self._cmd_get_message_interval)
+        reg(MAV_CMD_STEP, self._cmd_step)
+
+    # --- command handlers ---------------------------------------------------------------
+
+    def _cmd_arm(self, req: CommandRequest) -> int:
+        p1, p2 = req.param(1), req.param(2)
+        if not finite(p1) or p1 not in (0.0, 1.0):
+            return mavlink.MAV_RESULT_DENIED
+        return int(self.vehicle.arm(p1 == 1.0, force=p2 == FORCE_DISARM_MAGIC))
+
+    def _cmd_set_mode(self, req: CommandRequest) -> int:
+        p1, p2 = req.param(1), req.param(2)
+        if not finite(p1, p2) or not int(p1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return mavlink.MAV_RESULT_DENIED
+        return int(self.vehicle.set_mode(int(p2)))
+
+    def _snapshot(self) -> VehicleSnapshot:
+        return VehicleSnapshot(self.vehicle, self.config.home, self.time_s)
+
+    def _cmd_request_message(self, req: CommandRequest) -> CommandReply | int:
+        p1 = req.param(1)
+        if not finite(p1) or int(p1) not in BUILDERS:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        # ACK first, then the message, as ArduPilot does.
+        self.commands.ack(
+            req.command,
+            CommandReply(mavlink.MAV_RESULT_ACCEPTED),
+            req.src_system,
+            req.src_component,
+        )
+        self.mav.send(BUILDERS[int(p1)](self.mav, self._snapshot()))
+        return ALREADY_ACKED
+
+    def _cmd_autopilot_version(self, req: CommandRequest) -> CommandReply:
+        self.commands.ack(
+            req.command,
+            CommandReply(mavlink.MAV_RESULT_ACCEPTED),
+            req.src_system,
+            req.src_component,
+        )
+        self.mav.send(
+            BUILDERS[mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION](self.mav, self._snapshot())
+        )
+        return ALREADY_ACKED
+
+    def _cmd_set_message_interval(self, req: CommandRequest) -> int:
+        p1, p2 = req.param(1), req.param(2)
+        if not finite(p1, p2):
+            return mavlink.MAV_RESULT_DENIED
+        ok = self.streams.set_interval(int(p1), p2)
+        return mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
+
+    def _cmd_get_message_interval(self, req: CommandRequest) -> int:
+        p1 = req.param(1)
+        if not finite(p1):
+            return mavlink.MAV_RESULT_DENIED
+        self.mav.send(self.mav.message_interval_encode(int(p1), self.streams.interval_us(int(p1))))
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _cmd_step(self, req: CommandRequest) -> CommandReply | int:
+        if not isinstance(self.clock, LockstepClock):
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        n = req.param(1)
+        if not finite(n) or n != int(n) or not 1 <= n <= MAX_STEP_TICKS:
+            return mavlink.MAV_RESULT_DENIED
+        self.clock.request(int(n) * self.dt)
+        self.run_due_ticks()
+        return CommandReply(mavlink.MAV_RESULT_ACCEPTED, round(self.time_s * 1000))
+
+    # --- message handling ---------------------------------------------------------------
+
+    def handle_datagram(self, data: bytes, sock: str, sender: Address) -> None:
+        self.datagrams_in += 1
+        parsed = parse_datagram(self.parser, data)
+        for kind, detail in parsed.errors:
+            self.events.note(kind, f"from {sender[0]}:{sender[1]}: {detail}")
+        for msg in parsed.messages:
+            self.messages_in += 1
+            if sock == "listen":
+                self.link.add_client(sender)
+            try:
+                self.handle_message(msg)
+            except Exception as exc:  # never let one message take the server down
+                self.events.note("handler_error", f"{msg.get_type()}: {exc!r}", logging.ERROR)
+
+    def _for_vehicle(self, msg: mavlink.MAVLink_message) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        if ts in (0, VEHICLE_SYSID) and tc in (0, VEHICLE_COMPID):
+            return True
+        self.events.count("not_for_vehicle")
+        return False
+
+    def handle_message(self, msg: mavlink.MAVLink_message) -> None:
+        kind = msg.get_type()
+        if msg.get_srcSystem() in (VEHICLE_SYSID, TARGET_SYSID) and kind == "HEARTBEAT":
+            self.events.note("sysid_clash", f"a heartbeat from sysid {msg.get_srcSystem()}")
+            return
+        if kind == "HEARTBEAT":
+            self.events.count("gcs_heartbeats")
+        elif kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if self._for_vehicle(msg):
+                self.commands.handle(msg)
+        elif kind in PARAM_MESSAGES:
+            if self._for_vehicle(msg):
+                self.param_service.handle(msg)
+        elif kind in MISSION_MESSAGES:
+            if self._for_vehicle(msg):
+                self.missions.handle(msg)
+        elif kind == "SET_POSITION_TARGET_LOCAL_NED":
+            if self._for_vehicle(msg):
+                self.setpoints.handle(msg)
+        elif kind == "REQUEST_DATA_STREAM":
+            if self._for_vehicle(msg):
+                self._request_data_stream(msg)
+        elif kind == "SET_MODE":
+            if msg.target_system in (0, VEHICLE_SYSID):
+                result = self.vehicle.set_mode(msg.custom_mode)
+                self.commands.ack(
+                    mavlink.MAVLINK_MSG_ID_SET_MODE,
+                    CommandReply(int(result)),
+                    msg.get_srcSystem(),
+                    msg.get_srcComponent(),
+                )
+        else:
+            self.events.count("ignored_messages")
+
+    def _request_data_stream(self, msg: mavlink.MAVLink_message) -> None:
+        groups = DATA_STREAM_GROUPS.get(msg.req_stream_id, ())
+        rate = float(msg.req_message_rate) if msg.start_stop else 0.0
+        for group in groups:
+            self.params.set(group, min(rate, 50.0))
+
+    # --- ticks --------------------------------------------------------------------------
+
+    def tick(self) -> None:
+        """One physics tick: move, then send whatever is due at the new time."""
+        v = self.vehicle
+        v.step(self.dt)
+        self.ticks += 1
+        now = self.time_s
+        v.time_s = now
+        if not self.target.started and v.airborne_time_s is not None:
+            self.target.start(now, v.state)
+        self.target.advance(now, v.state)
+        hz = self.config.physics_hz
+        if rate_due(self.ticks, 1.0 / HEARTBEAT_PERIOD_S, hz):
+            self.send_heartbeats()
+        snap = self._snapshot()
+        for msg_id in self.streams.due(self.ticks, hz):
+            self.mav.send(BUILDERS[msg_id](self.mav, snap))
+        if rate_due(self.ticks, self.params.get("TGT_RATE"), hz):
+            self.send_target()
+
+    def send_heartbeats(self) -> None:
+        self._next_wall_heartbeat = self.wall() + HEARTBEAT_PERIOD_S
+        # The target's first: a client that mistook it for a vehicle would lock onto it.
+        # (In lockstep, a wall-clock second without any heartbeat sends one more.)
+        self.target_mav.send(target_heartbeat(self.target_mav))
+        self.mav.send(vehicle_heartbeat(self.mav, self.vehicle))
+
+    def send_target(self) -> None:
+        """GLOBAL_POSITION_INT and FOLLOW_TARGET of the target, from sysid 2."""
+        now = self.time_s
+        s = self.target.state_at(now)
+        vn, ve = TargetEmulator.velocity_ne(s)
+        p = ned_to_geo(float(s[1]), float(s[0]), 0.0, self.config.home)
+        ms = int(now * 1000.0) & 0xFFFFFFFF
+        hdg = float(s[2])
+        lat, lon = to_e7(p.lat_deg), to_e7(p.lon_deg)
+        self.target_mav.send(
+            self.target_mav.global_position_int_encode(
+                ms, lat, lon, round(p.alt_m * 1000), 0,
+                round(vn * 100), round(ve * 100), 0,
+                round(math.degrees(hdg) * 100) % 36000,
+            )
+        )  # fmt: skip
+        q = [math.cos(hdg / 2), 0.0, 0.0, math.sin(hdg / 2)]
+        self.target_mav.send(
+            self.target_mav.follow_target_encode(
+                int(now * 1000.0), 0b011, lat, lon, p.alt_m,
+                [vn, ve, 0.0], [0.0] * 3, q, [0.0] * 3, [0.0] * 3, 0,
+            )
+        )  # fmt: skip
+
+    def run_due_ticks(self, max_ticks: int = MAX_STEP_TICKS) -> int:
+        """Run the ticks the clock allows now (at most ``max_ticks``); returns how many."""
+        horizon = self.clock.sim_time(self.time_s)
+        if self.config.duration_s is not None:
+            horizon = min(horizon, self.config.duration_s)
+        n = 0
+        while (self.ticks + 1) * self.dt <= horizon + 1e-9 and n < max_ticks:
+            self.tick()
+            n += 1
+        return n
+
+    # --- the loop -----------------------------------------------------------------------
+
+    def stop(self, reason: str = "stopped") -> None:
+        """Ask :meth:`run` to return (thread-safe; also from a signal handler)."""
+        self.stop_reason = reason
+        self._stop.set()
+
+    def status_line(self) -> str:
+        cfg, t = self.config, self.task
+        push = ", ".join(f"{h}:{p}" for h, p in cfg.push) or "-"
+        local = self.link.push_local
+        listen = self.link.listen_local
+        return (
+            f"mavtrack sim: vehicle {VEHICLE_SYSID}/{VEHICLE_COMPID} + target "
+            f"{TARGET_SYSID}/{TARGET_COMPID} ({t.name}, {t.motion.name}, seed {self.target.seed}); "
+            f"pushing to {push}"
+            + (f" from {local[0]}:{local[1]}" if local else "")
+            + (f"; listening on {listen[0]}:{listen[1]}" if listen else "")
+            + f"; {self.config.physics_hz:g} Hz physics, {self.clock.describe()}; "
+            f"signing {'on' if cfg.signing_key else 'off'}; home "
+            f"{cfg.home.lat_deg:.6f},{cfg.home.lon_deg:.6f},{cfg.home.alt_m:g}"
+        )
+
+    def run(self) -> SimSummary:
+        """Serve until :meth:`stop`, Ctrl-C, or ``duration_s`` of simulated time."""
+        self._wall_start = self.wall()
+        lockstep = isinstance(self.clock, LockstepClock)
+        if lockstep:
+            self.send_heartbeats()
+        try:
+            while not self._stop.is_set():
+                if (
+                    self.config.duration_s is not None
+                    and self.time_s >= self.config.duration_s - 1e-9
+                ):
+                    self.stop_reason = "duration reached"
+                    break
+                wait = self.clock.wall_wait_s((self.ticks + 1) * self.dt, self.time_s)
+                if lockstep:
+                    wait = max(0.0, self._next_wall_heartbeat - self.wall())
+                wait = 0.2 if wait is None else min(wait, 0.2)
+                for data, sock, sender in self.link.poll(wait):
+                    self.handle_datagram(data, sock, sender)
+                if lockstep:
+                    if self.wall() >= self._next_wall_heartbeat:
+                        self.send_heartbeats()
+                        self._next_wall_heartbeat = self.wall() + HEARTBEAT_PERIOD_S
+                else:
+                    self.run_due_ticks(max_ticks=max(1, round(1.0 / self.dt)))
+        except KeyboardInterrupt:
+            self.stop_reason = "interrupted"
+        return self.summary()
+
+    def summary(self) -> SimSummary:
+        wall = max(self.wall() - self._wall_start, 1e-9)
+        v = self.vehicle
+        n, e, _ = v.position_ned()
+        tgt = self.target.state_at(self.time_s)
+        events = dict(self.events.counts)
+        if self.link.send_errors:
+            events["send_errors"] = self.link.send_errors
+        return SimSummary(
+            sim_time_s=round(self.time_s, 6),
+            wall_time_s=round(wall, 6),
+            ticks=self.ticks,
+            real_time_factor=round(self.time_s / wall, 3),
+            datagrams_in=self.datagrams_in,
+            messages_in=self.messages_in,
+            messages_out=self.mav.total_packets_sent + self.target_mav.total_packets_sent,
+            events=events,
+            vehicle={
+                "mode": v.mode.name,
+                "armed": v.armed,
+                "landed_state": v.landed_state.name,
+                "north_m": round(n, 3),
+                "east_m": round(e, 3),
+                "alt_m": round(v.alt_m, 3),
+                "heading_rad": round(v.heading_rad, 6),
+                "speed_m_s": round(float(v.state[SPEED]), 6),
+            },
+            target={
+                "north_m": round(float(tgt[1]), 3),
+                "east_m": round(float(tgt[0]), 3),
+                "steps": self.target.step_index,
+            },
+            reason=self.stop_reason,
+        )
+
+    def close(self) -> None:
+        self.link.close()
