@@ -98,6 +98,17 @@ class TrackingEnv(gym.Env):
     a ``.toml`` path or a :class:`sim.tasks.Task`. ``reset(options={"task": ...})``
     switches task.
 
+    ## Example
+
+    >>> import gymnasium as gym
+    >>> import mavtrack
+    >>> env = gym.make("mavtrack/Tracking-v0", task="task1")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.round(3).tolist()
+    [0.0, -0.12, 0.0, -0.6, 0.235, -0.504]
+    >>> round(info["distance"], 1)
+    1486.6
+
     ## Version History
 
     - v0: initial version.

@@ -120,3 +120,12 @@ def test_stable_baselines3_trains_on_the_registered_env_unchanged():
     model.learn(total_timesteps=120)
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     assert env.action_space.contains(action)
+
+
+def test_docstring_example_runs():
+    import doctest
+
+    import mavtrack.env
+
+    result = doctest.testmod(mavtrack.env, raise_on_error=False)
+    assert result.attempted >= 4 and result.failed == 0
