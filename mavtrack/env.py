@@ -104,7 +104,7 @@ class TrackingEnv(gym.Env):
     >>> import mavtrack
     >>> env = gym.make("mavtrack/Tracking-v0", task="task1")
     >>> obs, info = env.reset(seed=0)
-    >>> obs.round(3).tolist()
+    >>> [round(float(v), 3) for v in obs]
     [0.0, -0.12, 0.0, -0.6, 0.235, -0.504]
     >>> round(info["distance"], 1)
     1486.6
