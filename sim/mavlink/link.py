@@ -171,7 +171,8 @@ class UdpLink:
     def _socket(addr: Address) -> socket.socket:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.setblocking(False)
-        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+        for opt in (socket.SO_SNDBUF, socket.SO_RCVBUF):  # the kernel caps these at its max
+            sock.setsockopt(socket.SOL_SOCKET, opt, 1 << 22)
         try:
             sock.bind(addr)
         except OSError as exc:

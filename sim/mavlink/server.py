@@ -69,6 +69,8 @@ from sim.tasks import Task, resolve_task
 MAV_CMD_STEP = mavlink.MAV_CMD_USER_1
 """Lockstep STEP command: param1 = physics ticks to run."""
 MAX_STEP_TICKS = 100_000
+MAX_INTERVAL_US = 60_000_000
+"""Longest SET_MESSAGE_INTERVAL accepted (60 s; MESSAGE_INTERVAL carries an int32)."""
 
 PARAM_MESSAGES = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
 
@@ -164,7 +166,8 @@ class SimSummary:
         return json.dumps(self.__dict__, indent=2, sort_keys=True)
 
     def one_line(self) -> str:
-        problems = {k: n for k, n in self.events.items() if not k.startswith(("ack_", "setpoints"))}
+        routine = ("commands_accepted", "setpoints", "steps", "gcs_heartbeats", "ignored_messages")
+        problems = {k: n for k, n in self.events.items() if k not in routine}
         probs = ", ".join(f"{k}={n}" for k, n in sorted(problems.items())) or "none"
         v = self.vehicle
         return (
@@ -320,14 +323,14 @@ class SimServer:
 
     def _cmd_set_message_interval(self, req: CommandRequest) -> int:
         p1, p2 = req.param(1), req.param(2)
-        if not finite(p1, p2):
+        if not finite(p1, p2) or not 0 <= p1 <= 0xFFFF or not -1 <= p2 <= MAX_INTERVAL_US:
             return mavlink.MAV_RESULT_DENIED
         ok = self.streams.set_interval(int(p1), p2)
         return mavlink.MAV_RESULT_ACCEPTED if ok else mavlink.MAV_RESULT_DENIED
 
     def _cmd_get_message_interval(self, req: CommandRequest) -> int:
         p1 = req.param(1)
-        if not finite(p1):
+        if not finite(p1) or not 0 <= p1 <= 0xFFFF:
             return mavlink.MAV_RESULT_DENIED
         self.mav.send(self.mav.message_interval_encode(int(p1), self.streams.interval_us(int(p1))))
         return mavlink.MAV_RESULT_ACCEPTED

@@ -97,7 +97,6 @@ class CommandService:
         handler = self.handlers.get(req.command)
         if handler is None:
             reply = CommandReply(mavlink.MAV_RESULT_UNSUPPORTED)
-            self.events.note("command_unsupported", command_name(req.command), logging.INFO)
         else:
             try:
                 out = handler(req)
@@ -109,16 +108,15 @@ class CommandService:
             self.ack(req.command, reply, req.src_system, req.src_component)
         else:
             reply = CommandReply(mavlink.MAV_RESULT_ACCEPTED)
-        self.events.count(f"ack_{result_name(reply.result).lower()}")
-        level = logging.INFO if reply.result == mavlink.MAV_RESULT_ACCEPTED else logging.WARNING
-        if req.command != mavlink.MAV_CMD_USER_1:  # lockstep steps are routine traffic
-            self.events.logger.log(
-                level,
-                "command %s%s -> %s",
-                command_name(req.command),
-                "" if all(p == 0 or not math.isfinite(p) for p in req.params) else _fmt(req.params),
-                result_name(reply.result),
-            )
+        if req.command == mavlink.MAV_CMD_USER_1 and reply.result == mavlink.MAV_RESULT_ACCEPTED:
+            self.events.count("steps")  # lockstep STEPs are routine traffic
+            return reply
+        text = f"{command_name(req.command)}{_fmt(req.params)} -> {result_name(reply.result)}"
+        if reply.result == mavlink.MAV_RESULT_ACCEPTED:
+            self.events.count("commands_accepted")
+            self.events.logger.info("command %s", text)
+        else:  # refused commands are counted by result, and rate-limited in the log
+            self.events.note(f"command_{result_name(reply.result).lower()}", text, logging.INFO)
         return reply
 
     def ack(self, command: int, reply: CommandReply, system: int, component: int) -> None:
@@ -131,9 +129,9 @@ class CommandService:
 
 def _fmt(params: tuple[float, ...]) -> str:
     shown = [f"{p:g}" for p in params]
-    while shown and shown[-1] == "0":
+    while shown and shown[-1] in ("0", "-0"):
         shown.pop()
-    return "(" + ", ".join(shown) + ")"
+    return "(" + ", ".join(shown) + ")" if shown else ""
 
 
 def finite(*values: float) -> bool:

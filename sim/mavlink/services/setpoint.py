@@ -1,7 +1,8 @@
 """SET_POSITION_TARGET_LOCAL_NED velocity setpoints: type masks, frames, validation.
 
 Supported type masks (every velocity-control mask with positions and accelerations
-ignored; the z velocity is ignored too, the vehicle holds its altitude):
+ignored, FORCE_SET or not; the z velocity is ignored too, the vehicle holds its
+altitude):
 
 =========  ======  ======================
 mask       hex     meaning
@@ -53,11 +54,15 @@ class SetpointError(Exception):
 
 
 def is_velocity_mask(mask: int) -> bool:
-    """Positions and accelerations ignored, vx and vy used, no force flag."""
+    """Positions and accelerations ignored, vx and vy used.
+
+    The FORCE_SET bit (512) is ignored, as ArduPilot ignores it for velocity targets:
+    MAVProxy's ``velocity`` command sends 4039 (0x0FC7), velocity only with that bit.
+    """
     return (
         mask & IGNORE_POSITION == IGNORE_POSITION
         and mask & IGNORE_ACCEL == IGNORE_ACCEL
-        and not mask & (IGNORE_VX | IGNORE_VY | FORCE_SET)
+        and not mask & (IGNORE_VX | IGNORE_VY)
     )
 
 

@@ -237,7 +237,7 @@ class TelemetryStreams:
         if msg_id not in GROUP_OF:
             return 0
         s = self.interval_s(msg_id)
-        return -1 if s is None else round(s * 1e6)
+        return -1 if s is None else min(round(s * 1e6), 2**31 - 1)
 
     def due(self, tick: int, physics_hz: float) -> list[int]:
         """Message ids due at physics tick ``tick`` (see :func:`rate_due`)."""

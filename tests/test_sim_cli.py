@@ -1,0 +1,82 @@
+"""``mavtrack sim`` as a process: status line, real pushing to a GCS port, clean exit."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from mavtrack.cli import main
+from sim.mavlink.client import VehicleClient
+from sim.mavlink.modes import CopterMode
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def sim_process(*args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "mavtrack", "sim", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def test_pushes_to_a_listening_gcs_and_exits_cleanly_on_sigterm(tmp_path):
+    client = VehicleClient("udpin:127.0.0.1:0")
+    summary = tmp_path / "summary.json"
+    proc = sim_process(
+        "--udp", f"127.0.0.1:{client.local_port}", "--speedup", "10", "--json", str(summary)
+    )
+    try:
+        hb = client.wait_vehicle(timeout_s=20)  # the process pushes: no client packet needed
+        assert hb.custom_mode == CopterMode.STABILIZE
+        assert client.set_mode(CopterMode.GUIDED).accepted
+        assert client.arm().accepted
+        assert client.takeoff(50).accepted
+        client.recv(
+            "GLOBAL_POSITION_INT", 10, condition=lambda m: m.relative_alt > 10_000
+        )  # climbing at 2.5 m/s x 10
+        assert client.target_position().get_srcSystem() == 2
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        client.close()
+    assert proc.returncode == 0, err
+    assert "mavtrack sim: vehicle 1/1 + target 2/25 (task1" in err
+    assert "10x real time" in err
+    assert "stopped (SIGTERM)" in err
+    data = json.loads(summary.read_text())
+    assert data["reason"] == "SIGTERM" and data["vehicle"]["armed"]
+    assert data["vehicle"]["mode"] == "GUIDED" and data["vehicle"]["alt_m"] > 10.0
+
+
+def test_duration_ends_the_run_and_json_goes_to_stdout():
+    proc = sim_process(
+        "--udp", "127.0.0.1:9", "--speedup", "max", "--duration", "30", "--json", "-"
+    )
+    out, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    data = json.loads(out)
+    assert data["reason"] == "duration reached" and data["sim_time_s"] == 30.0
+    assert data["ticks"] == 1500 and data["real_time_factor"] > 10
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--signing-key", "abcd"], "32 bytes"),
+        (["--udp", "10.1.2.3:14550"], "--bind 0.0.0.0"),
+        (["--task", "no-such-task"], "unknown task"),
+        (["--speedup", "-3"], "--speedup"),
+        (["--rate", "SR0_BOGUS=3"], "--rate"),
+    ],
+)
+def test_user_errors_exit_2_with_a_message(args, message, capsys):
+    assert main(["sim", *args]) == 2
+    assert message in capsys.readouterr().err
