@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import signal
+import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -80,3 +82,30 @@ def test_duration_ends_the_run_and_json_goes_to_stdout():
 def test_user_errors_exit_2_with_a_message(args, message, capsys):
     assert main(["sim", *args]) == 2
     assert message in capsys.readouterr().err
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_plain_pymavlink_script_arms_flies_and_reads_the_target():
+    script = Path(__file__).resolve().parents[1] / "tools" / "sim_pymavlink_example.py"
+    port = free_udp_port()
+    example = subprocess.Popen(
+        [sys.executable, str(script), "--connect", f"udpin:127.0.0.1:{port}", "--fly-s", "5"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    proc = sim_process("--udp", f"127.0.0.1:{port}", "--speedup", "20", "--task", "cv")
+    try:
+        out, _ = example.communicate(timeout=40)
+    finally:
+        proc.send_signal(signal.SIGINT)  # Ctrl-C: a clean summary too
+        _, err = proc.communicate(timeout=10)
+    assert example.returncode == 0, out
+    assert "MAV_CMD_NAV_TAKEOFF: MAV_RESULT_ACCEPTED" in out
+    assert "at 50.0 m" in out and "target (system 2)" in out and "8.0 m/s" in out
+    assert proc.returncode == 0 and "stopped (interrupted)" in err
