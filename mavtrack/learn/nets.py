@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -60,26 +61,42 @@ def mlp_forward(
 
 def mlp_forward_cached(
     x: torch.Tensor, params: Sequence[torch.Tensor], tanh_out: bool = False
-) -> tuple[torch.Tensor, list[torch.Tensor]]:
-    """The MLP's output and the layer inputs ``[h0, h1, ...]`` that :func:`mlp_backward`
-    needs. Runs in the dtype of ``params`` (bf16 weights give a bf16 forward)."""
-    x = x.to(params[0].dtype)
+) -> tuple[torch.Tensor, MLPCache]:
+    """The MLP's output (fp32) and what :func:`mlp_backward` needs.
+
+    Each layer runs in the dtype of its weight (bf16 weights from
+    :meth:`EnsembleMLP.compute_params` give bf16 products and activations); the output
+    is fp32.
+    """
     n = len(params) // 2
-    inputs = []
+    inputs: list[torch.Tensor] = []
+    acts: list[torch.Tensor] = []
     for k in range(n):
-        inputs.append(x)
-        x = torch.baddbmm(params[2 * k + 1], x, params[2 * k])
+        w, b = params[2 * k], params[2 * k + 1]
+        x_in = x.to(w.dtype)
+        inputs.append(x_in)
+        z = torch.baddbmm(b, x_in, w)
         if k < n - 1:
-            x = torch.relu(x)
+            x = torch.relu_(z)  # z is fresh: in place saves an allocation
+            acts.append(x)
+        else:
+            x = z.float()
     if tanh_out:
         x = torch.tanh(x)
-        inputs.append(x)  # the output, for tanh's derivative 1 - y^2
-    return x, inputs
+        acts.append(x)  # the output, for tanh's derivative 1 - y^2
+    return x, MLPCache(inputs, acts)
+
+
+class MLPCache(NamedTuple):
+    inputs: list[torch.Tensor]
+    """Each layer's input, in that layer's weight dtype (for dW)."""
+    acts: list[torch.Tensor]
+    """Post-ReLU activations (the ReLU masks), then the fp32 tanh output if any."""
 
 
 def mlp_backward(
     params: Sequence[torch.Tensor],
-    inputs: Sequence[torch.Tensor],
+    cache: MLPCache,
     grad_out: torch.Tensor,
     tanh_out: bool = False,
     weight_grads: bool = True,
@@ -93,24 +110,26 @@ def mlp_backward(
     ``db_k = sum_b dz_k``, ``dh_{k-1} = dz_k W_k^T``. Checked against autograd in tests.
     """
     n = len(params) // 2
-    dz = grad_out.to(params[0].dtype)
+    dz = grad_out.float()
     if tanh_out:
-        y = inputs[n]
+        y = cache.acts[n - 1]
         dz = dz * (1 - y * y)
-    grads: list[torch.Tensor] = [grad_out] * (2 * n) if weight_grads else []
+    grads: list[torch.Tensor] = [dz] * (2 * n) if weight_grads else []
     dx = None
     for k in range(n - 1, -1, -1):
-        h = inputs[k]
+        w = params[2 * k]
+        dz_w = dz.to(w.dtype)
         if weight_grads:
-            grads[2 * k] = torch.bmm(h.transpose(1, 2), dz).float()
+            grads[2 * k] = torch.bmm(cache.inputs[k].transpose(1, 2), dz_w).float()
             grads[2 * k + 1] = dz.sum(dim=1, keepdim=True).float()
         if k == 0 and not input_grad:
             break
-        dh = torch.bmm(dz, params[2 * k].transpose(1, 2))
+        dh = torch.bmm(dz_w, w.transpose(1, 2))
         if k == 0:
-            dx = dh
+            dx = dh.float()
         else:
-            dz = torch.ops.aten.threshold_backward(dh, h, 0)
+            act = cache.acts[k - 1]
+            dz = torch.ops.aten.threshold_backward(dh.to(act.dtype), act, 0)
     return (grads if weight_grads else None), dx
 
 
@@ -143,7 +162,8 @@ class EnsembleMLP(nn.Module):
         return [t for layer in self.layers for t in (layer.weight, layer.bias)]
 
     def compute_params(self, dtype: torch.dtype = torch.float32) -> list[torch.Tensor]:
-        """The weights to compute with: the masters, or one bf16 copy of each."""
+        """The weights to compute with: the fp32 masters, or one bf16 copy of each
+        (cast once per update; the masters and Adam stay fp32)."""
         ps = self.flat_params()
         return ps if dtype == torch.float32 else [p.to(dtype) for p in ps]
 
