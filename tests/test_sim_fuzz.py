@@ -151,4 +151,6 @@ def test_fuzz_in_real_time_mode_keeps_heartbeating():
             sock.close()
         c.drain()
         c.recv("HEARTBEAT", timeout_s=2.0)  # 20 Hz of heartbeats at 20x
-        assert c.set_mode(CopterMode.GUIDED).accepted
+        # GET_HOME_POSITION: a command the corpus never sends, so its ACK is ours
+        assert c.command(mavlink.MAV_CMD_GET_HOME_POSITION).accepted
+        assert c.recv("HOME_POSITION").latitude == round(srv.config.home.lat_deg * 1e7)

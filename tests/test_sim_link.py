@@ -207,6 +207,11 @@ def test_every_command_is_acked_with_the_requesters_ids():
                 assert ack.result == expected, (cmd, params, use_int)
                 assert (ack.target_system, ack.target_component) == (245, 190)
             client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, 4)
+        # the SET_MODE message (MAVProxy, older GCSs) is ACKed with command = 11
+        client.mav.set_mode_send(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, CopterMode.LOITER)
+        ack = client.recv("COMMAND_ACK", 2.0, condition=lambda m: m.command == 11)
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        assert client.recv("HEARTBEAT").custom_mode == CopterMode.LOITER
         # REQUEST_MESSAGE answers with the message itself
         assert client.command(mavlink.MAV_CMD_REQUEST_MESSAGE, 148).accepted
         av = client.recv("AUTOPILOT_VERSION", 2.0)

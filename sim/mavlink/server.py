@@ -274,6 +274,7 @@ class SimServer:
         )
         reg(mavlink.MAV_CMD_REQUEST_MESSAGE, self._cmd_request_message)
         reg(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, self._cmd_autopilot_version)
+        reg(mavlink.MAV_CMD_GET_HOME_POSITION, self._cmd_home_position)
         reg(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, self._cmd_set_message_interval)
         reg(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, self._cmd_get_message_interval)
         reg(MAV_CMD_STEP, self._cmd_step)
@@ -319,6 +320,17 @@ class SimServer:
         self.mav.send(
             BUILDERS[mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION](self.mav, self._snapshot())
         )
+        return ALREADY_ACKED
+
+    def _cmd_home_position(self, req: CommandRequest) -> CommandReply:
+        """The deprecated GET_HOME_POSITION (410), still sent by some GCSs."""
+        self.commands.ack(
+            req.command,
+            CommandReply(mavlink.MAV_RESULT_ACCEPTED),
+            req.src_system,
+            req.src_component,
+        )
+        self.mav.send(BUILDERS[mavlink.MAVLINK_MSG_ID_HOME_POSITION](self.mav, self._snapshot()))
         return ALREADY_ACKED
 
     def _cmd_set_message_interval(self, req: CommandRequest) -> int:
