@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink.mavutil is first imported
@@ -84,7 +84,7 @@ class VehicleClient:
         types: str | Iterable[str] | None = None,
         timeout_s: float = 2.0,
         src_system: int | None = VEHICLE_SYSID,
-        condition=None,
+        condition: Callable[[mavlink.MAVLink_message], bool] | None = None,
     ) -> mavlink.MAVLink_message:
         """The next message of ``types`` from ``src_system`` (None: any); ClientTimeout."""
         wanted = {types} if isinstance(types, str) else (set(types) if types else None)

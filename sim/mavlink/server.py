@@ -25,8 +25,6 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from sim.dynamics import SPEED, Limits
 from sim.mavlink.clock import Clock, LockstepClock, make_clock
 from sim.mavlink.dialect import mavlink, new_mav, new_signing
@@ -208,8 +206,7 @@ class SimServer:
         self.target_mav.file = writer
         self.parser = new_mav(0, 0, self.signing)
 
-        uav_start, _ = self.task.initial_states(np.random.default_rng(0))
-        self.vehicle = Vehicle(uav_start, VehicleParams(limits=self.task.uav_limits))
+        self.vehicle = Vehicle(self.task.uav.state(), VehicleParams(limits=self.task.uav_limits))
         self.target = TargetEmulator(self.task, config.seed)
         self.params = make_params(config, self.task.uav_limits)
         self.params.on_change.append(self._apply_param)
@@ -296,42 +293,25 @@ class SimServer:
     def _snapshot(self) -> VehicleSnapshot:
         return VehicleSnapshot(self.vehicle, self.config.home, self.time_s)
 
+    def _ack_then_send(self, req: CommandRequest, msg_id: int) -> CommandReply:
+        """ACK the request, then send the message it asked for (ArduPilot's order)."""
+        accepted = CommandReply(mavlink.MAV_RESULT_ACCEPTED)
+        self.commands.ack(req.command, accepted, req.src_system, req.src_component)
+        self.mav.send(BUILDERS[msg_id](self.mav, self._snapshot()))
+        return ALREADY_ACKED
+
     def _cmd_request_message(self, req: CommandRequest) -> CommandReply | int:
         p1 = req.param(1)
         if not finite(p1) or int(p1) not in BUILDERS:
             return mavlink.MAV_RESULT_UNSUPPORTED
-        # ACK first, then the message, as ArduPilot does.
-        self.commands.ack(
-            req.command,
-            CommandReply(mavlink.MAV_RESULT_ACCEPTED),
-            req.src_system,
-            req.src_component,
-        )
-        self.mav.send(BUILDERS[int(p1)](self.mav, self._snapshot()))
-        return ALREADY_ACKED
+        return self._ack_then_send(req, int(p1))
 
     def _cmd_autopilot_version(self, req: CommandRequest) -> CommandReply:
-        self.commands.ack(
-            req.command,
-            CommandReply(mavlink.MAV_RESULT_ACCEPTED),
-            req.src_system,
-            req.src_component,
-        )
-        self.mav.send(
-            BUILDERS[mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION](self.mav, self._snapshot())
-        )
-        return ALREADY_ACKED
+        return self._ack_then_send(req, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
 
     def _cmd_home_position(self, req: CommandRequest) -> CommandReply:
         """The deprecated GET_HOME_POSITION (410), still sent by some GCSs."""
-        self.commands.ack(
-            req.command,
-            CommandReply(mavlink.MAV_RESULT_ACCEPTED),
-            req.src_system,
-            req.src_component,
-        )
-        self.mav.send(BUILDERS[mavlink.MAVLINK_MSG_ID_HOME_POSITION](self.mav, self._snapshot()))
-        return ALREADY_ACKED
+        return self._ack_then_send(req, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
 
     def _cmd_set_message_interval(self, req: CommandRequest) -> int:
         p1, p2 = req.param(1), req.param(2)
