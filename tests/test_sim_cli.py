@@ -109,3 +109,20 @@ def test_a_plain_pymavlink_script_arms_flies_and_reads_the_target():
     assert "MAV_CMD_NAV_TAKEOFF: MAV_RESULT_ACCEPTED" in out
     assert "at 50.0 m" in out and "target (system 2)" in out and "8.0 m/s" in out
     assert proc.returncode == 0 and "stopped (interrupted)" in err
+
+
+def test_task_file_target_start_boot_and_physics_rate(tmp_path):
+    task = tmp_path / "straight.toml"
+    task.write_text(
+        'name = "straight"\nseed = 3\n[uav]\nx = 0.0\ny = 0.0\n'
+        "[target]\nx = 100.0\ny = 200.0\nheading_deg = 90.0\nspeed = 5.0\n"
+        '[motion]\nmodel = "constant_velocity"\n'
+    )
+    out = tmp_path / "summary.json"
+    args = ["sim", "--task", str(task), "--target-start", "boot", "--physics-hz", "100"]
+    args += ["--udp", "127.0.0.1:9", "--speedup", "max", "--duration", "10", "--json", str(out)]
+    assert main(args) == 0
+    data = json.loads(out.read_text())
+    assert data["ticks"] == 1000 and data["target"]["steps"] == 10
+    assert data["target"]["east_m"] == pytest.approx(150.0)  # 10 s east at 5 m/s
+    assert data["target"]["north_m"] == pytest.approx(200.0)

@@ -204,21 +204,26 @@ def run(args: argparse.Namespace) -> int:
     config = build_config(args)
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s", "%H:%M:%S"))
+    saved = (log.level, log.propagate)
     log.addHandler(handler)
     log.setLevel(logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO)
     log.propagate = False
     try:
-        server = SimServer(config)
-    except OSError as exc:
-        raise CLIError(str(exc)) from None
-    print(server.status_line(), file=sys.stderr, flush=True)
-    previous = signal.signal(signal.SIGTERM, lambda *_: server.stop("SIGTERM"))
-    try:
-        summary = server.run()
+        try:
+            server = SimServer(config)
+        except OSError as exc:
+            raise CLIError(str(exc)) from None
+        print(server.status_line(), file=sys.stderr, flush=True)
+        previous = signal.signal(signal.SIGTERM, lambda *_: server.stop("SIGTERM"))
+        try:
+            summary = server.run()
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+            server.close()
     finally:
-        signal.signal(signal.SIGTERM, previous)
-        server.close()
         log.removeHandler(handler)
+        log.setLevel(saved[0])
+        log.propagate = saved[1]
     print(f"mavtrack sim: {summary.one_line()}", file=sys.stderr, flush=True)
     if args.json == "-":
         print(summary.to_json())
