@@ -40,8 +40,11 @@ def test_signing_rejects_unsigned_and_wrongly_signed_commands():
         plain.wait_vehicle()  # it can listen (pymavlink without a key does not verify)
         for client in (plain, wrong):
             client.drain()
-            with pytest.raises(ClientTimeout):
-                client.set_mode(CopterMode.LOITER) if client is plain else client.arm()
+            with pytest.raises(ClientTimeout):  # no ACK: rejected before it was handled
+                if client is plain:
+                    client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, CopterMode.LOITER, timeout_s=0.5)
+                else:
+                    client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout_s=0.5)
         assert server.events.counts["unsigned"] >= 1
         assert server.events.counts["bad_signature"] >= 1
         assert server.vehicle.mode == CopterMode.GUIDED and not server.vehicle.armed
