@@ -238,6 +238,7 @@ class SimServer:
         return self.ticks * self.dt
 
     def _apply_param(self, name: str, value: float) -> None:
+        """Make a parameter change take effect; ValueError refuses it (e.g. bad limits)."""
         vp = self.vehicle.params
         lim = vp.limits
         if name == "GUID_TIMEOUT":

@@ -55,9 +55,12 @@ class ParamTable:
             return False
         if not spec.min <= value <= spec.max:
             return False
+        try:  # a callback may refuse a value that is in range but inconsistent
+            for callback in self.on_change:
+                callback(name, float(value))
+        except ValueError:
+            return False
         self.values[name] = float(value)
-        for callback in self.on_change:
-            callback(name, float(value))
         return True
 
 
