@@ -6,6 +6,7 @@ docs/performance.md); they are far below what those runs reached.
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
 from mavtrack.evaluate import evaluate
@@ -34,3 +35,62 @@ def test_td3_beats_random_on_a_short_task(tmp_path: Path) -> None:
     # random: about -62 (never within 100 m); trained runs reached about +230.
     assert trained.summary["mean_return"] > random.summary["mean_return"] + 150
     assert trained.summary["capture_rate"] >= 0.8
+
+
+RELATED_TASK = """
+name = "related"
+description = "a new motion mode between train-2 and train-5, from a new start"
+seed = 77
+[uav]
+x = 0.0
+y = -100.0
+speed = 4.0
+[target]
+x = -150.0
+y = 150.0
+speed = 3.0
+[motion]
+model = "paper"
+accel_mean = 0.03
+accel_sigma = 0.1
+turn_mean = 0.1
+turn_sigma = 2.0
+"""
+
+
+def test_fine_tune_from_meta_checkpoint_starts_better(tmp_path: Path) -> None:
+    """Meta-TD3 on train-1..5, then TD3 on a new related task: from the meta-checkpoint
+    vs from random init, same seed, same budget (the first 2 episodes)."""
+    meta = TrainConfig(
+        algo="meta-td3",
+        episodes=20,
+        max_steps=STEPS,
+        seed=0,
+        out=str(tmp_path / "meta"),
+        checkpoint_every=100,
+        # the per-episode reset reading (docs/algorithm.md): steadier at this tiny scale
+        agent=dict(learning_starts=200, bf16=True, reset="episode"),
+    )
+    ckpt = Trainer(meta).run()
+    task = tmp_path / "related.toml"
+    task.write_text(RELATED_TASK)
+    first: dict[str, float] = {}
+    for name, init in (("meta", str(ckpt)), ("scratch", None)):
+        cfg = TrainConfig(
+            algo="td3",
+            tasks=(str(task),),
+            episodes=2,
+            max_steps=STEPS,
+            seed=1,
+            out=str(tmp_path / f"ft-{name}"),
+            init=init,
+            agent=dict(learning_starts=100),
+        )
+        Trainer(cfg).run()
+        with (tmp_path / f"ft-{name}" / "metrics.csv").open(newline="") as f:
+            returns = [float(r["return"]) for r in csv.DictReader(f)]
+        assert len(returns) == 2
+        first[name] = sum(returns) / len(returns)
+    # measured here: meta +48, scratch -44 (uniform random warm-up, then one episode of
+    # updates); the margin leaves room for other machines' float rounding.
+    assert first["meta"] > first["scratch"] + 40, first

@@ -66,26 +66,15 @@ def gemm_gflops(members: int, dtype: torch.dtype, reps: int = 60) -> float:
     return 2.0 * members * BATCH * HIDDEN * HIDDEN * reps / (time.perf_counter() - t) / 1e9
 
 
-def median_rate(chunk: Callable[[], float], chunks: int) -> float:
-    return statistics.median(chunk() for _ in range(chunks))
+Runner = Callable[[], float]
+"""Runs one timed chunk of env steps + updates and returns its task-updates/s."""
 
 
 # ---- Stable-Baselines3 -------------------------------------------------------------------
-def bench_sb3(steps: int, chunks: int, warmup: int) -> float:
+def sb3_runner(steps: int, warmup: int) -> Runner:
     import gymnasium as gym
     from stable_baselines3 import TD3 as SB3TD3
-    from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.noise import NormalActionNoise
-
-    class Timer(BaseCallback):
-        def __init__(self) -> None:
-            super().__init__()
-            self.marks: list[float] = []
-
-        def _on_step(self) -> bool:
-            if self.num_timesteps >= warmup and (self.num_timesteps - warmup) % steps == 0:
-                self.marks.append(time.perf_counter())
-            return True
 
     env = gym.make("mavtrack/Tracking-v0", task="task1")
     model = SB3TD3(
@@ -107,31 +96,34 @@ def bench_sb3(steps: int, chunks: int, warmup: int) -> float:
         seed=0,
         device="cpu",
     )
-    timer = Timer()
-    model.learn(total_timesteps=warmup + steps * chunks + 1, callback=timer)
-    rates = [steps / (b - a) for a, b in zip(timer.marks, timer.marks[1:], strict=False)]
-    return statistics.median(rates)
+    model.learn(total_timesteps=warmup + 10)
+
+    def chunk() -> float:
+        t = time.perf_counter()
+        model.learn(total_timesteps=steps, reset_num_timesteps=False)
+        return steps / (time.perf_counter() - t)
+
+    return chunk
 
 
 # ---- ours, through the real training loop ------------------------------------------------
-def bench_trainer(algo: str, bf16: bool, steps: int, chunks: int, warmup: int) -> float:
-    with tempfile.TemporaryDirectory() as tmp:
-        cfg = TrainConfig(
-            algo=algo,
-            episodes=10**6,
-            out=str(Path(tmp) / "run"),
-            max_steps=steps,
-            threads=torch.get_num_threads(),
-            agent={"bf16": bf16, "learning_starts": warmup},
-        )
-        trainer = Trainer(cfg)
-        while trainer.env_steps < warmup:
-            trainer.run_episode()
-        return median_rate(lambda: trainer.run_episode()[0]["updates_per_s"], chunks)
+def trainer_runner(algo: str, bf16: bool, steps: int, warmup: int, tmp: str) -> Runner:
+    cfg = TrainConfig(
+        algo=algo,
+        episodes=10**6,
+        out=str(Path(tmp) / f"{algo}-{bf16}"),
+        max_steps=steps,
+        threads=torch.get_num_threads(),
+        agent={"bf16": bf16, "learning_starts": warmup},
+    )
+    trainer = Trainer(cfg)
+    while trainer.env_steps < warmup + steps:
+        trainer.run_episode()
+    return lambda: trainer.run_episode()[0]["updates_per_s"]
 
 
 # ---- five agents: a Python loop of five networks vs one stacked ensemble ------------------
-def bench_five(stacked: bool, bf16: bool, steps: int, chunks: int, warmup: int) -> float:
+def five_runner(stacked: bool, bf16: bool, steps: int, warmup: int) -> Runner:
     tasks = list(TRAIN_TASKS)
     n = len(tasks)
     env = TrackingVectorEnv(tasks=tasks)
@@ -164,7 +156,33 @@ def bench_five(stacked: bool, bf16: bool, steps: int, chunks: int, warmup: int) 
             step(True)
         return n * steps / (time.perf_counter() - t)
 
-    return median_rate(chunk, chunks)
+    chunk()
+    return chunk
+
+
+RUNS: tuple[tuple[str, str, int], ...] = (
+    ("SB3 2.9 TD3", "fp32", 1),
+    ("ours TD3 (1 task)", "fp32", 1),
+    ("ours TD3 (1 task)", "bf16", 1),
+    ("5 TD3 nets, Python loop", "fp32", 1),
+    ("5 TD3 nets, Python loop", "bf16", 1),
+    ("5 seeds stacked (TD3)", "fp32", 5),
+    ("5 seeds stacked (TD3)", "bf16", 5),
+    ("Meta-TD3, 5 tasks stacked", "fp32", 5),
+    ("Meta-TD3, 5 tasks stacked", "bf16", 5),
+)
+"""(name, dtype, stacked members E) of each row."""
+
+
+def make_runner(name: str, dtype: str, steps: int, warmup: int, tmp: str) -> Runner:
+    bf16 = dtype == "bf16"
+    if name.startswith("SB3"):
+        return sb3_runner(steps, warmup)
+    if name.startswith("ours TD3"):
+        return trainer_runner("td3", bf16, steps, warmup, tmp)
+    if name.startswith("Meta-TD3"):
+        return trainer_runner("meta-td3", bf16, steps, warmup, tmp)
+    return five_runner(name.startswith("5 seeds"), bf16, steps, warmup)
 
 
 def main() -> None:
@@ -179,17 +197,19 @@ def main() -> None:
         args.steps, args.chunks = 60, 3
     s, k, w = args.steps, args.chunks, args.warmup
     flops = update_flops()
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} default threads")
-    print(f"FLOP per TD3 update (paper nets, batch {BATCH}): {flops / 1e6:.0f} M")
-    rows: list[tuple[str, int, str, float, int]] = []  # name, threads, dtype, rate, E
-    gemms: dict[tuple[int, str, int], float] = {}
+    print(
+        f"torch {torch.__version__}; FLOP per TD3 update (paper nets, batch {BATCH}): "
+        f"{flops / 1e6:.0f} M"
+    )
+    print("Rows are measured round-robin (one chunk of each row per round) so that load")
+    print("from other processes hits all rows alike; each figure is the median chunk.")
+    table: list[tuple[str, int, str, float, float, float]] = []
     for th in args.threads:
         torch.set_num_threads(th)
         gemm = {
-            ("fp32", 1): gemm_gflops(1, torch.float32),
-            ("bf16", 1): gemm_gflops(1, torch.bfloat16),
-            ("fp32", 5): gemm_gflops(5, torch.float32),
-            ("bf16", 5): gemm_gflops(5, torch.bfloat16),
+            (dt, e): gemm_gflops(e, getattr(torch, {"fp32": "float32", "bf16": "bfloat16"}[dt]))
+            for dt in ("fp32", "bf16")
+            for e in (1, 5)
         }
         print(
             f"threads={th}: GEMM GFLOP/s, 1 x 256^3 fp32 {gemm['fp32', 1]:.0f}, "
@@ -197,43 +217,26 @@ def main() -> None:
             f"bf16 {gemm['bf16', 5]:.0f}",
             flush=True,
         )
-        for (dt, e), v in gemm.items():
-            gemms[th, dt, e] = v
-        measured = [
-            ("SB3 2.9 TD3", "fp32", 1, lambda: bench_sb3(s, k, w)),
-            ("ours TD3 (1 task)", "fp32", 1, lambda: bench_trainer("td3", False, s, k, w)),
-            ("ours TD3 (1 task)", "bf16", 1, lambda: bench_trainer("td3", True, s, k, w)),
-            ("5 TD3 nets, Python loop", "fp32", 1, lambda: bench_five(False, False, s, k, w)),
-            ("5 TD3 nets, Python loop", "bf16", 1, lambda: bench_five(False, True, s, k, w)),
-            ("5 seeds stacked (TD3)", "bf16", 5, lambda: bench_five(True, True, s, k, w)),
-            (
-                "Meta-TD3, 5 tasks stacked",
-                "fp32",
-                5,
-                lambda: bench_trainer("meta-td3", False, s, k, w),
-            ),
-            (
-                "Meta-TD3, 5 tasks stacked",
-                "bf16",
-                5,
-                lambda: bench_trainer("meta-td3", True, s, k, w),
-            ),
-        ]
-        for name, dtype, e, fn in measured:
-            rate = fn()
-            rows.append((name, th, dtype, rate, e))
-            ceiling = gemm[dtype, e] * 1e9 / flops
-            print(f"  {name:28s} {dtype} {rate:7.0f} /s  (ceiling {ceiling:.0f})", flush=True)
-    sb3 = max(r[3] for r in rows if r[0].startswith("SB3"))
+        with tempfile.TemporaryDirectory() as tmp:
+            runners = [make_runner(name, dt, s, w, tmp) for name, dt, _ in RUNS]
+            rates: list[list[float]] = [[] for _ in RUNS]
+            for _ in range(k):
+                for i, run in enumerate(runners):
+                    rates[i].append(run())
+        for (name, dt, e), r in zip(RUNS, rates, strict=True):
+            rate = statistics.median(r)
+            f32 = rate * flops / (gemm["fp32", e] * 1e9)
+            b16 = rate * flops / (gemm["bf16", e] * 1e9)
+            table.append((name, th, dt, rate, f32, b16))
+            print(f"  {name:28s} {dt} {rate:6.0f} /s", flush=True)
+    sb3 = max(r[3] for r in table if r[0].startswith("SB3"))
     print()
     print(f"task-updates/s (env step + update), median of {k} x {s} steps; SB3 = best SB3 row")
     print(f"| {'run':28s} | thr | dtype | upd/s | x SB3 | of fp32 GEMM | of bf16 GEMM |")
     print(f"|{'-' * 30}|-----|-------|-------|-------|--------------|--------------|")
-    for name, th, dtype, rate, e in rows:
-        f32 = rate * flops / (gemms[th, "fp32", e] * 1e9)
-        b16 = rate * flops / (gemms[th, "bf16", e] * 1e9)
+    for name, th, dt, rate, f32, b16 in table:
         print(
-            f"| {name:28s} | {th:3d} | {dtype:5s} | {rate:5.0f} | {rate / sb3:5.2f} "
+            f"| {name:28s} | {th:3d} | {dt:5s} | {rate:5.0f} | {rate / sb3:5.2f} "
             f"| {f32:12.0%} | {b16:12.0%} |"
         )
 
