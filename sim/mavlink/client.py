@@ -164,26 +164,49 @@ class VehicleClient:
     def takeoff(self, alt_m: float) -> Ack:
         return self.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m)
 
+    STEP_CHUNK_TICKS = 25
+    """Most ticks asked for in one lockstep STEP. Each tick's telemetry is one datagram;
+    the kernel's UDP receive buffer (about 200 kB, charged per datagram) overflows, and
+    drops the final ACK, if a busy client lets a burst of many seconds pile up."""
+
     def step(self, ticks: int = 1, timeout_s: float = 10.0) -> Ack:
         """Lockstep: run ``ticks`` physics ticks; the ACK's result_param2 is sim time, ms."""
-        return self.command(MAV_CMD_STEP, float(ticks), timeout_s=timeout_s)
+        return self.step_messages(ticks, timeout_s, keep=False)[0]
 
     def step_messages(
-        self, ticks: int, timeout_s: float = 10.0
+        self, ticks: int, timeout_s: float = 10.0, keep: bool = True
     ) -> tuple[Ack, list[mavlink.MAVLink_message]]:
-        """Lockstep STEP, returning its ACK and every message that arrived before it."""
+        """Lockstep STEP, returning the last ACK and every message that arrived before it.
+
+        Large steps are sent as several STEPs of at most :attr:`STEP_CHUNK_TICKS` ticks,
+        each waited for; ``timeout_s`` applies to each.
+        """
+        msgs: list[mavlink.MAVLink_message] = []
+        left = int(ticks)
+        ack: Ack | None = None
+        while left > 0 or ack is None:
+            chunk = min(max(left, 0), self.STEP_CHUNK_TICKS)
+            left -= chunk
+            ack = self._step_once(chunk, timeout_s, msgs if keep else None)
+            if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+                break
+        return ack, msgs
+
+    def _step_once(
+        self, ticks: int, timeout_s: float, msgs: list[mavlink.MAVLink_message] | None
+    ) -> Ack:
         self.mav.command_long_send(
             self.vehicle_sysid, self.vehicle_compid, MAV_CMD_STEP, 0, float(ticks), 0, 0, 0, 0, 0, 0
         )
-        msgs: list[mavlink.MAVLink_message] = []
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             m = self.conn.recv_match(blocking=True, timeout=0.1)
             if m is None:
                 continue
             if m.get_type() == "COMMAND_ACK" and m.command == MAV_CMD_STEP:
-                return Ack(m.command, m.result, m.result_param2), msgs
-            msgs.append(m)
+                return Ack(m.command, m.result, m.result_param2)
+            if msgs is not None:
+                msgs.append(m)
         raise ClientTimeout(f"no STEP ACK in {timeout_s} s")
 
     def send_velocity(
