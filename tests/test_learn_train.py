@@ -201,8 +201,10 @@ def test_kill_and_resume_subprocess(tmp_path: Path) -> None:
     proc.wait()
     killed_at = len(_rows(out))
     assert 8 <= killed_at < 400
-    args[args.index("400")] = str(killed_at + 3)
-    done = subprocess.run([*args, "--resume"], capture_output=True, text=True, timeout=120)
+    # --resume takes every flag not given from the checkpoint
+    resume = [sys.executable, "-m", "mavtrack", "train", "--resume", "--out", str(out)]
+    resume += ["--episodes", str(killed_at + 3), "--no-progress"]
+    done = subprocess.run(resume, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     episodes = [int(r["episode"]) for r in _rows(out)]
     assert episodes == list(range(killed_at + 3))

@@ -48,29 +48,51 @@ def agent_overrides(algo: str, pairs: list[str]) -> dict[str, Any]:
     return out
 
 
+def _saved_run(out: str) -> dict[str, Any]:
+    """The train and agent configs of the checkpoint in ``out`` (for ``--resume``)."""
+    from mavtrack.learn.checkpoint import CHECKPOINT_FORMAT, load_file
+    from mavtrack.learn.train import CHECKPOINT_NAME
+
+    obj = load_file(f"{out}/{CHECKPOINT_NAME}", expect=CHECKPOINT_FORMAT)
+    return {**obj["train_config"], "agent": dict(obj["agent_config"])}
+
+
 def run(args: argparse.Namespace) -> int:
     from mavtrack.learn.checkpoint import CheckpointError
     from mavtrack.learn.train import CHECKPOINT_NAME, POLICY_NAME, TrainConfig, Trainer
 
-    overrides = agent_overrides(args.algo, args.set or [])
-    if args.bf16:
-        overrides["bf16"] = True
-    if args.beta is not None:
-        if args.algo != "meta-td3":
-            raise CLIError("--beta applies to --algo meta-td3 only")
-        overrides["beta"] = args.beta
     if args.init and args.resume:
         raise CLIError("--init starts a new run; --resume continues one: pick one")
+    if args.resume and not args.out:
+        raise CLIError("--resume needs --out, the run folder to continue")
     try:
+        # --resume: flags not given come from the checkpoint; given ones must match it.
+        saved = _saved_run(args.out) if args.resume else {}
+        algo = args.algo or saved.get("algo", "td3")
+        if saved and algo != saved["algo"]:
+            raise CLIError(f"cannot resume: the run in {args.out} is {saved['algo']}, not {algo}")
+        overrides = dict(saved.get("agent", {}))
+        overrides.update(agent_overrides(algo, args.set or []))
+        if args.bf16:
+            overrides["bf16"] = True
+        if args.beta is not None:
+            if algo != "meta-td3":
+                raise CLIError("--beta applies to --algo meta-td3 only")
+            overrides["beta"] = args.beta
+
+        def pick(name: str, default: Any) -> Any:
+            value = getattr(args, name)
+            return value if value is not None else saved.get(name, default)
+
         config = TrainConfig(
-            algo=args.algo,
-            tasks=tuple(args.task or ()),
-            episodes=args.episodes,
-            seed=args.seed,
-            out=args.out or f"runs/{args.algo}",
-            max_steps=args.max_steps,
-            checkpoint_every=args.checkpoint_every,
-            threads=args.threads,
+            algo=algo,
+            tasks=tuple(args.task or saved.get("tasks", ())),
+            episodes=pick("episodes", 100),
+            seed=pick("seed", 0),
+            out=args.out or f"runs/{algo}",
+            max_steps=pick("max_steps", 400),
+            checkpoint_every=pick("checkpoint_every", 10),
+            threads=pick("threads", 1),
             init=args.init,
             agent=overrides,
         )
@@ -95,22 +117,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "writes a meta-policy checkpoint; TD3 --init CHECKPOINT fine-tunes from it."
         ),
     )
-    p.add_argument("--algo", choices=("ddpg", "td3", "meta-td3"), default="td3")
+    p.add_argument("--algo", choices=("ddpg", "td3", "meta-td3"), help="default td3")
     p.add_argument(
         "--task",
         action="append",
         metavar="TASK",
         help="task name or .toml (repeat for Meta-TD3); default task1, or train-1..5",
     )
-    p.add_argument("--episodes", type=int, default=100, help="episodes (Meta-TD3: per task)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--episodes", type=int, help="episodes, per task for Meta-TD3 (100)")
+    p.add_argument("--seed", type=int, help="seed (0)")
     p.add_argument("--out", metavar="DIR", help="run folder (default runs/ALGO)")
     p.add_argument("--init", metavar="CHECKPOINT", help="start from a checkpoint or policy")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out")
-    p.add_argument("--max-steps", type=int, default=400, help="steps per episode (400)")
-    p.add_argument("--checkpoint-every", type=int, default=10, metavar="K")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (1)")
-    p.add_argument("--bf16", action="store_true", help="bf16 autocast maths, fp32 weights")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run in --out; unspecified flags come from its checkpoint",
+    )
+    p.add_argument("--max-steps", type=int, help="steps per episode (400)")
+    p.add_argument("--checkpoint-every", type=int, metavar="K", help="episodes (10)")
+    p.add_argument("--threads", type=int, help="torch threads (1)")
+    p.add_argument("--bf16", action="store_true", help="bf16 matmuls (AMX); fp32 weights and Adam")
     p.add_argument("--beta", type=float, help="Meta-TD3 meta step size (Eq. 14)")
     p.add_argument(
         "--set",

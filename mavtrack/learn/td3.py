@@ -59,9 +59,11 @@ class TD3Config:
     buffer_size: int = 100_000
     """Replay capacity per task (§4.1)."""
     learning_starts: int = 1000
-    """Env steps per task with uniform random actions and no updates (warm-up)."""
+    """Env steps per task before the first update (warm-up); actions are uniform random,
+    or the initial policy plus noise when fine-tuning (``--init``)."""
     bf16: bool = False
-    """Run the network maths under bf16 autocast; weights, Adam and losses stay fp32."""
+    """Matmuls and activations in bf16 (each weight cast once per update); master
+    weights, gradients handed to Adam, Adam and losses stay fp32."""
 
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)

@@ -194,7 +194,7 @@ class Trainer:
         assert isinstance(self.agent, TD3)
         n = self.agent_config.n_critics
         if critic is None:
-            critic = {k: v for k, v in self.agent.critic.state_dict().items()}
+            critic = dict(self.agent.critic.state_dict())
         elif next(iter(critic.values())).shape[0] < n:
             raise CheckpointError(f"{path}: has {info['n_critics']} critics, this run needs {n}")
         else:  # DDPG from a twin-critic checkpoint keeps Q_theta_1
