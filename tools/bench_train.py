@@ -11,7 +11,7 @@ i.e. measured / (GEMM GFLOP/s / FLOP per update), with the GEMM rate measured he
 256 x 256 x 256 product (single task), or E of them in one ``baddbmm`` (E stacked),
 in fp32 and bf16.
 
-    python tools/bench_train.py              # about 3-4 minutes on 2 cores
+    python tools/bench_train.py              # about 7 minutes on 2 cores
     python tools/bench_train.py --quick      # fewer chunks
 """
 
@@ -107,14 +107,16 @@ def sb3_runner(steps: int, warmup: int) -> Runner:
 
 
 # ---- ours, through the real training loop ------------------------------------------------
-def trainer_runner(algo: str, bf16: bool, steps: int, warmup: int, tmp: str) -> Runner:
+def trainer_runner(
+    algo: str, bf16: bool, steps: int, warmup: int, tmp: str, compile: bool = False
+) -> Runner:
     cfg = TrainConfig(
         algo=algo,
         episodes=10**6,
-        out=str(Path(tmp) / f"{algo}-{bf16}"),
+        out=str(Path(tmp) / f"{algo}-{bf16}-{compile}"),
         max_steps=steps,
         threads=torch.get_num_threads(),
-        agent={"bf16": bf16, "learning_starts": warmup},
+        agent={"bf16": bf16, "learning_starts": warmup, "compile": compile},
     )
     trainer = Trainer(cfg)
     while trainer.env_steps < warmup + steps:
@@ -161,33 +163,49 @@ def five_runner(stacked: bool, bf16: bool, steps: int, warmup: int) -> Runner:
 
 
 RUNS: tuple[tuple[str, str, int], ...] = (
-    ("SB3 2.9 TD3", "fp32", 1),
+    ("SB3 2.9 TD3, 1 thread", "fp32", 1),
+    ("SB3 2.9 TD3, 2 threads", "fp32", 1),
     ("ours TD3 (1 task)", "fp32", 1),
     ("ours TD3 (1 task)", "bf16", 1),
-    ("5 TD3 nets, Python loop", "fp32", 1),
+    ("ours TD3 (1 task), compiled", "fp32", 1),
+    ("ours TD3 (1 task), compiled", "bf16", 1),
     ("5 TD3 nets, Python loop", "bf16", 1),
-    ("5 seeds stacked (TD3)", "fp32", 5),
     ("5 seeds stacked (TD3)", "bf16", 5),
     ("Meta-TD3, 5 tasks stacked", "fp32", 5),
     ("Meta-TD3, 5 tasks stacked", "bf16", 5),
+    ("Meta-TD3, stacked, compiled", "bf16", 5),
 )
-"""(name, dtype, stacked members E) of each row."""
+"""(name, dtype, stacked members E) of each row. Both SB3 rows run in every block (at
+their own thread count), so each block has its SB3 baseline measured alongside."""
+
+
+def with_threads(run: Runner, threads: int) -> Runner:
+    def chunk() -> float:
+        before = torch.get_num_threads()
+        torch.set_num_threads(threads)
+        try:
+            return run()
+        finally:
+            torch.set_num_threads(before)
+
+    return chunk
 
 
 def make_runner(name: str, dtype: str, steps: int, warmup: int, tmp: str) -> Runner:
     bf16 = dtype == "bf16"
     if name.startswith("SB3"):
-        return sb3_runner(steps, warmup)
+        return with_threads(sb3_runner(steps, warmup), 1 if "1 thread" in name else 2)
+    compiled = name.endswith("compiled")
     if name.startswith("ours TD3"):
-        return trainer_runner("td3", bf16, steps, warmup, tmp)
+        return trainer_runner("td3", bf16, steps, warmup, tmp, compiled)
     if name.startswith("Meta-TD3"):
-        return trainer_runner("meta-td3", bf16, steps, warmup, tmp)
+        return trainer_runner("meta-td3", bf16, steps, warmup, tmp, compiled)
     return five_runner(name.startswith("5 seeds"), bf16, steps, warmup)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--steps", type=int, default=100, help="env steps per chunk")
+    ap.add_argument("--steps", type=int, default=80, help="env steps per chunk")
     ap.add_argument("--chunks", type=int, default=5, help="chunks per row (median)")
     ap.add_argument("--warmup", type=int, default=300, help="env steps before timing")
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
@@ -204,9 +222,10 @@ def main() -> None:
     print("Rows are measured round-robin (one chunk of each row per round) so that load")
     print("from other processes hits all rows alike; each figure is the median chunk.")
     table: list[tuple[str, int, str, float, float, float]] = []
-    for th in args.threads:
+    gemms: dict[int, dict[tuple[str, int], float]] = {}
+    for th in sorted({1, 2, *args.threads}):
         torch.set_num_threads(th)
-        gemm = {
+        gemm = gemms[th] = {
             (dt, e): gemm_gflops(e, getattr(torch, {"fp32": "float32", "bf16": "bfloat16"}[dt]))
             for dt in ("fp32", "bf16")
             for e in (1, 5)
@@ -217,6 +236,10 @@ def main() -> None:
             f"bf16 {gemm['bf16', 5]:.0f}",
             flush=True,
         )
+    for th in args.threads:
+        torch.set_num_threads(th)
+        torch._dynamo.reset()  # compiled kernels bake in the thread count
+        print(f"block: ours at {th} thread(s)", flush=True)
         with tempfile.TemporaryDirectory() as tmp:
             runners = [make_runner(name, dt, s, w, tmp) for name, dt, _ in RUNS]
             rates: list[list[float]] = [[] for _ in RUNS]
@@ -225,20 +248,26 @@ def main() -> None:
                     rates[i].append(run())
         for (name, dt, e), r in zip(RUNS, rates, strict=True):
             rate = statistics.median(r)
-            f32 = rate * flops / (gemm["fp32", e] * 1e9)
-            b16 = rate * flops / (gemm["bf16", e] * 1e9)
-            table.append((name, th, dt, rate, f32, b16))
+            own = th if not name.startswith("SB3") else (1 if "1 thread" in name else 2)
+            f32 = rate * flops / (gemms[own]["fp32", e] * 1e9)
+            b16 = rate * flops / (gemms[own]["bf16", e] * 1e9)
+            table.append((name, 0 if name.startswith("SB3") else th, dt, rate, f32, b16))
             print(f"  {name:28s} {dt} {rate:6.0f} /s", flush=True)
-    sb3 = max(r[3] for r in table if r[0].startswith("SB3"))
     print()
-    print(f"task-updates/s (env step + update), median of {k} x {s} steps; SB3 = best SB3 row")
+    print(f"task-updates/s (env step + update), median of {k} x {s} steps.")
+    print("x SB3: against the faster SB3 row of the same block (measured alongside).")
     print(f"| {'run':28s} | thr | dtype | upd/s | x SB3 | of fp32 GEMM | of bf16 GEMM |")
     print(f"|{'-' * 30}|-----|-------|-------|-------|--------------|--------------|")
-    for name, th, dt, rate, f32, b16 in table:
-        print(
-            f"| {name:28s} | {th:3d} | {dt:5s} | {rate:5.0f} | {rate / sb3:5.2f} "
-            f"| {f32:12.0%} | {b16:12.0%} |"
-        )
+    per_block = len(RUNS)
+    for b in range(len(args.threads)):
+        block = table[b * per_block : (b + 1) * per_block]
+        sb3 = max(r[3] for r in block if r[0].startswith("SB3"))
+        for name, th, dt, rate, f32, b16 in block:
+            thr = "" if th == 0 else str(th)
+            print(
+                f"| {name:28s} | {thr:>3s} | {dt:5s} | {rate:5.0f} | {rate / sb3:5.2f} "
+                f"| {f32:12.0%} | {b16:12.0%} |"
+            )
 
 
 if __name__ == "__main__":

@@ -75,6 +75,8 @@ def run(args: argparse.Namespace) -> int:
         overrides.update(agent_overrides(algo, args.set or []))
         if args.bf16:
             overrides["bf16"] = True
+        if args.compile:
+            overrides["compile"] = True
         if args.beta is not None:
             if algo != "meta-td3":
                 raise CLIError("--beta applies to --algo meta-td3 only")
@@ -137,6 +139,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--checkpoint-every", type=int, metavar="K", help="episodes (10)")
     p.add_argument("--threads", type=int, help="torch threads (1)")
     p.add_argument("--bf16", action="store_true", help="bf16 matmuls (AMX); fp32 weights and Adam")
+    p.add_argument(
+        "--compile", action="store_true", help="torch.compile the updates (~30 s at start)"
+    )
     p.add_argument("--beta", type=float, help="Meta-TD3 meta step size (Eq. 14)")
     p.add_argument(
         "--set",

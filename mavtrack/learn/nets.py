@@ -64,9 +64,8 @@ def mlp_forward_cached(
 ) -> tuple[torch.Tensor, MLPCache]:
     """The MLP's output (fp32) and what :func:`mlp_backward` needs.
 
-    Each layer runs in the dtype of its weight (bf16 weights from
-    :meth:`EnsembleMLP.compute_params` give bf16 products and activations); the output
-    is fp32.
+    Each layer runs in the dtype of its weight (bf16 weights from :func:`cast` give
+    bf16 products and activations); the output is fp32.
     """
     n = len(params) // 2
     inputs: list[torch.Tensor] = []
@@ -161,12 +160,6 @@ class EnsembleMLP(nn.Module):
         """``[W1, b1, W2, b2, ...]`` in layer order (the fp32 master weights)."""
         return [t for layer in self.layers for t in (layer.weight, layer.bias)]
 
-    def compute_params(self, dtype: torch.dtype = torch.float32) -> list[torch.Tensor]:
-        """The weights to compute with: the fp32 masters, or one bf16 copy of each
-        (cast once per update; the masters and Adam stay fp32)."""
-        ps = self.flat_params()
-        return ps if dtype == torch.float32 else [p.to(dtype) for p in ps]
-
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return mlp_forward(x, self.flat_params(), self.tanh_out)
 
@@ -198,25 +191,18 @@ class Critic(EnsembleMLP):
         self.agents = int(agents)
         self.n_critics = int(n_critics)
 
-    def forward_cached(
-        self, obs: torch.Tensor, action: torch.Tensor, params: Sequence[torch.Tensor]
-    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """All critics ``Q_theta_i(s, a)``: ``[n_critics, E, B]``, and the backward cache."""
-        x = torch.cat([obs, action], dim=-1).repeat(self.n_critics, 1, 1)
-        q, cache = mlp_forward_cached(x, params)
-        return q.view(self.n_critics, self.agents, -1), cache
-
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
-        return self.forward_cached(obs, action, self.flat_params())[0]
+        """All critics ``Q_theta_i(s, a)``: ``[n_critics, E, B]``."""
+        x = critic_input(obs, action, self.n_critics)
+        return mlp_forward(x, self.flat_params()).view(self.n_critics, self.agents, -1)
 
-    def q1_params(self, params: Sequence[torch.Tensor]) -> list[torch.Tensor]:
-        """The weights of ``Q_theta_1`` of every agent: members ``[:E]``, contiguous views."""
-        return [p[: self.agents] for p in params]
 
-    def q1_cached(
-        self, obs: torch.Tensor, action: torch.Tensor, params: Sequence[torch.Tensor]
-    ) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """``Q_theta_1(s, a)`` of each agent ``[E, B]`` (Eq. 10, Table 1 line 18)."""
-        x = torch.cat([obs, action], dim=-1)
-        q1, cache = mlp_forward_cached(x, self.q1_params(params))
-        return q1.squeeze(-1), cache
+def critic_input(obs: torch.Tensor, action: torch.Tensor, n_critics: int) -> torch.Tensor:
+    """``[s, a]`` of each agent ``[E, B, 8]``, repeated for the critic-major members."""
+    return torch.cat([obs, action], dim=-1).repeat(n_critics, 1, 1)
+
+
+def cast(params: Sequence[torch.Tensor], dtype: torch.dtype) -> list[torch.Tensor]:
+    """The weights to compute with: the fp32 masters themselves, or a bf16 copy of each
+    (cast once per update; masters and Adam stay fp32)."""
+    return list(params) if dtype == torch.float32 else [p.to(dtype) for p in params]

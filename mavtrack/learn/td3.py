@@ -23,6 +23,8 @@ from mavtrack.learn.nets import (
     ACT_DIM,
     Actor,
     Critic,
+    cast,
+    critic_input,
     mlp_backward,
     mlp_forward,
     mlp_forward_cached,
@@ -65,6 +67,10 @@ class TD3Config:
     """Matmuls and activations in bf16 (each weight cast once per update); master
     weights, gradients handed to Adam, Adam and losses stay fp32."""
 
+    compile: bool = False
+    """``torch.compile`` the two gradient functions (fuses the elementwise kernels; costs
+    ~30 s of compilation at start, see docs/performance.md)."""
+
     def __post_init__(self) -> None:
         self.hidden = tuple(int(h) for h in self.hidden)
         if self.policy_delay < 1 or self.n_critics < 1 or self.batch_size < 1:
@@ -103,6 +109,59 @@ def td_target(
     return reward + gamma * (1.0 - terminated) * min_q_next_target
 
 
+def critic_gradients(
+    actor_target_w: list[torch.Tensor],
+    critic_target_w: list[torch.Tensor],
+    critic_w: list[torch.Tensor],
+    batch: ReplayBatch,
+    eps: torch.Tensor | None,
+    gamma: float,
+    noise_clip: float,
+    n_critics: int,
+    dtype: torch.dtype,
+) -> tuple[list[torch.Tensor], torch.Tensor]:
+    """Table 1 lines 14-15 for every agent: the gradient of the critic loss (Eq. 12) and
+    the TD errors ``[n_critics, E, B]``. ``eps`` is the unclipped target-policy noise."""
+    s, a, r, s_next, terminated = batch
+    n_agents, n_batch = s.shape[0], s.shape[1]
+    # Line 14: a~ = pi_phi_hat(s') + clip(eps, -c, c); y = r + gamma min_i Q_hat_i(s', a~)
+    next_a = mlp_forward(s_next, cast(actor_target_w, dtype), tanh_out=True)
+    if eps is not None:
+        next_a = target_policy_smoothing(next_a, eps, noise_clip)
+    x_next = critic_input(s_next, next_a, n_critics)
+    q_next_target = mlp_forward(x_next, cast(critic_target_w, dtype))
+    next_q_value = td_target(r, terminated, q_next_target.view(n_critics, n_agents, n_batch), gamma)
+    # Line 15 / Eq. 12: L = 1/N sum_j sum_i (y_j - Q_theta_i(s_j, a_j))^2 for each agent,
+    # so dL/dQ_theta_i = 2 (Q_theta_i - y) / N.
+    w = cast(critic_w, dtype)
+    q, cache = mlp_forward_cached(critic_input(s, a, n_critics), w)
+    td_error = q.view(n_critics, n_agents, n_batch) - next_q_value
+    grads, _ = mlp_backward(w, cache, (2.0 / n_batch) * td_error.view(-1, n_batch, 1))
+    assert grads is not None
+    return grads, td_error
+
+
+def actor_gradients(
+    actor_w: list[torch.Tensor], critic_w: list[torch.Tensor], s: torch.Tensor, dtype: torch.dtype
+) -> tuple[list[torch.Tensor], torch.Tensor]:
+    """Table 1 lines 17-18 / Eq. 10 for every agent: the gradient of
+    -J = -1/N sum_j Q_theta_1(s_j, pi_phi(s_j)) in phi, and Q_theta_1(s, pi(s)) ``[E, B]``.
+
+    The gradient flows through Q_theta_1 to the action only: no critic weight gradients.
+    """
+    n_agents, n_batch = s.shape[0], s.shape[1]
+    w_actor = cast(actor_w, dtype)
+    q1_w = cast([p[:n_agents] for p in critic_w], dtype)  # Q_theta_1 of every agent
+    pi, actor_cache = mlp_forward_cached(s, w_actor, tanh_out=True)
+    q1_pi, q1_cache = mlp_forward_cached(torch.cat([s, pi], dim=-1), q1_w)
+    grad_q1 = torch.full_like(q1_pi, -1.0 / n_batch)  # d(-J)/dQ_theta_1
+    _, grad_sa = mlp_backward(q1_w, q1_cache, grad_q1, weight_grads=False, input_grad=True)
+    assert grad_sa is not None
+    grads, _ = mlp_backward(w_actor, actor_cache, grad_sa[..., -ACT_DIM:], tanh_out=True)
+    assert grads is not None
+    return grads, q1_pi.squeeze(-1)
+
+
 class TD3:
     """``agents`` independent TD3 agents stacked as ensembles (one per task or seed).
 
@@ -136,6 +195,11 @@ class TD3:
         self._online = [*self.actor.flat_params(), *self.critic.flat_params()]
         self._target = [*self.actor_target.flat_params(), *self.critic_target.flat_params()]
         self.last_losses: dict[str, torch.Tensor] = {}
+        self._critic_gradients = critic_gradients
+        self._actor_gradients = actor_gradients
+        if c.compile:
+            self._critic_gradients = torch.compile(critic_gradients, dynamic=False)
+            self._actor_gradients = torch.compile(actor_gradients, dynamic=False)
 
     # ---- Table 1 line 10: a ~ pi_phi(s) + eps, eps ~ N(0, sigma) --------------------------
     def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
@@ -155,24 +219,22 @@ class TD3:
     def update(self, batch: ReplayBatch) -> None:
         """One TD3 update of every agent on its own minibatch ``[E, B, ...]`` (line 13)."""
         c = self.config
-        s, a, r, s_next, terminated = batch
-        n_batch = s.shape[1]
-        # Line 14: a~ = pi_phi_hat(s') + clip(eps, -c, c); y = r + gamma min_i Q_hat_i(s', a~)
-        actor_target_w = self.actor_target.compute_params(self.dtype)
-        next_a = mlp_forward(s_next, actor_target_w, tanh_out=True).float()
+        s = batch.obs
+        # Lines 14-15: clipped double-Q target and the critic step.
+        eps = None
         if c.target_noise > 0:
-            eps = torch.randn(next_a.shape, generator=self.generator) * c.target_noise
-            next_a = target_policy_smoothing(next_a, eps, c.target_noise_clip)
-        critic_target_w = self.critic_target.compute_params(self.dtype)
-        q_next_target, _ = self.critic_target.forward_cached(s_next, next_a, critic_target_w)
-        next_q_value = td_target(r, terminated, q_next_target.float(), c.gamma)
-        # Line 15 / Eq. 12: L = 1/N sum_j sum_i (y_j - Q_theta_i(s_j, a_j))^2 for each agent,
-        # so dL/dQ_theta_i = 2 (Q_theta_i - y) / N.
-        critic_w = self.critic.compute_params(self.dtype)
-        q, cache = self.critic.forward_cached(s, a, critic_w)
-        td_error = q.float() - next_q_value
-        critic_grads, _ = mlp_backward(
-            critic_w, cache, (2.0 / n_batch) * td_error.view(-1, n_batch, 1)
+            shape = (s.shape[0], s.shape[1], ACT_DIM)
+            eps = torch.randn(shape, generator=self.generator) * c.target_noise
+        critic_grads, td_error = self._critic_gradients(
+            self.actor_target.flat_params(),
+            self.critic_target.flat_params(),
+            self.critic.flat_params(),
+            batch,
+            eps,
+            c.gamma,
+            c.target_noise_clip,
+            c.n_critics,
+            self.dtype,
         )
         self.critic_opt.step(critic_grads)
         self.n_updates += 1
@@ -180,19 +242,13 @@ class TD3:
         # Line 16: the actor and the targets every policy_delay critic updates.
         if self.n_updates % c.policy_delay != 0:
             return
-        # Lines 17-18 / Eq. 10: ascend J = 1/N sum_j Q_theta_1(s_j, pi_phi(s_j)). The
-        # gradient flows through Q_theta_1 to the action only (no critic weight grads).
-        actor_w = self.actor.compute_params(self.dtype)
-        pi, actor_cache = mlp_forward_cached(s, actor_w, tanh_out=True)
-        critic_w = self.critic.compute_params(self.dtype)  # theta moved in line 15
-        q1_w = self.critic.q1_params(critic_w)
-        q1_pi, q1_cache = self.critic.q1_cached(s, pi, critic_w)
-        grad_q1 = torch.full_like(q1_pi, -1.0 / n_batch).unsqueeze(-1)  # d(-J)/dQ_theta_1
-        _, grad_sa = mlp_backward(q1_w, q1_cache, grad_q1, weight_grads=False, input_grad=True)
-        grad_pi = grad_sa[..., -ACT_DIM:]
-        actor_grads, _ = mlp_backward(actor_w, actor_cache, grad_pi, tanh_out=True)
+        # Lines 17-18: the deterministic policy gradient through Q_theta_1 (theta as just
+        # updated in line 15).
+        actor_grads, q1_pi = self._actor_gradients(
+            self.actor.flat_params(), self.critic.flat_params(), s, self.dtype
+        )
         self.actor_opt.step(actor_grads)
-        self.last_losses["actor_loss"] = -q1_pi.float().mean(dim=-1)
+        self.last_losses["actor_loss"] = -q1_pi.mean(dim=-1)
         # Lines 19-20 / Eq. 13: soft update of all target nets.
         soft_update(self._target, self._online, c.tau)
 
