@@ -51,6 +51,8 @@ from mavtrack.vector_env import TrackingVectorEnv
 from sim.tasks import TRAIN_TASKS, resolve_task
 
 ALGOS: tuple[str, ...] = ("ddpg", "td3", "meta-td3")
+SPEED_ONLY: frozenset[str] = frozenset({"compile"})
+"""Agent options a resumed run may change (they do not change the maths)."""
 CHECKPOINT_NAME = "checkpoint.pt"
 POLICY_NAME = "policy.pt"
 METRICS_NAME = "metrics.csv"
@@ -217,12 +219,12 @@ class Trainer:
                     f"{self.ckpt_path}: cannot resume: {key} is {saved.get(key)!r} in the "
                     f"checkpoint but {mine[key]!r} now"
                 )
-        if obj["agent_config"] != asdict(self.agent_config):
-            diff = sorted(
-                k
-                for k in asdict(self.agent_config)
-                if obj["agent_config"].get(k) != asdict(self.agent_config)[k]
-            )
+        mine_agent = asdict(self.agent_config)
+        saved_agent = {**mine_agent, **obj["agent_config"]}  # fields newer than the file
+        diff = sorted(
+            k for k in mine_agent if k not in SPEED_ONLY and saved_agent[k] != mine_agent[k]
+        )
+        if diff:
             raise CheckpointError(
                 f"{self.ckpt_path}: cannot resume: agent options differ ({', '.join(diff)})"
             )
