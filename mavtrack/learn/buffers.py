@@ -100,6 +100,9 @@ class MultiTaskReplayBuffer:
             for j in range(n)
         ]
         self._rows = torch.arange(n).unsqueeze(1)
+        self._offsets = self._rows * c
+        self._flat = {k: v.view(n * c, *v.shape[2:]) for k, v in self.storage.items()}
+        self._tail = {k: tuple(v.shape[2:]) for k, v in self.storage.items()}
 
     def __len__(self) -> int:
         """Transitions in the smallest task buffer."""
@@ -114,8 +117,7 @@ class MultiTaskReplayBuffer:
         terminated: np.ndarray,
     ) -> None:
         """Store one transition per task (Table 1 line 12); arrays have a leading task axis."""
-        pos = torch.tensor([b.pos for b in self.buffers])
-        rows = self._rows.squeeze(1)
+        pos = torch.tensor([b.pos for b in self.buffers]) + self._offsets.view(-1)
         values = {
             "obs": obs,
             "actions": actions,
@@ -124,16 +126,22 @@ class MultiTaskReplayBuffer:
             "terminated": terminated,
         }
         for key, value in values.items():
-            t = torch.as_tensor(np.asarray(value, dtype=np.float32))
-            self.storage[key][rows, pos] = t.reshape(self.storage[key][rows, pos].shape)
+            row = torch.from_numpy(np.asarray(value, dtype=np.float32))
+            self._flat[key].index_copy_(0, pos, row.view(self.n_tasks, *self._tail[key]))
         for b in self.buffers:
             b.advance()
 
     def sample(self, batch_size: int) -> ReplayBatch:
         """``batch_size`` transitions from each task buffer: ``[n_tasks, batch_size, ...]``."""
         idx = torch.stack([b.sample_indices(batch_size) for b in self.buffers])
-        s = self.storage
-        return ReplayBatch(*(s[k][self._rows, idx] for k in FIELDS))
+        flat = (idx + self._offsets).view(-1)  # row j*capacity + i of the flattened storage
+        n = self.n_tasks
+        return ReplayBatch(
+            *(
+                self._flat[k].index_select(0, flat).view(n, batch_size, *self._tail[k])
+                for k in FIELDS
+            )
+        )
 
     def state_dict(self) -> dict[str, Any]:
         """Stored rows only (not the empty tail), ring indices and generator states."""
