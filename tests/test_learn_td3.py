@@ -159,3 +159,21 @@ def test_act_shapes_and_bounds() -> None:
     a = agent.act(np.zeros((3, 6), np.float32))
     assert a.shape == (3, 2) and np.all(np.abs(a) <= 1)
     assert agent.random_actions().shape == (3, 2)
+
+
+def test_compiled_update_matches_eager() -> None:
+    """``compile=True`` runs the same maths (Inductor may reorder float sums)."""
+    b = _batch(2, 16)
+    agents = {
+        c: TD3(TD3Config(hidden=(16, 16), batch_size=16, compile=c), agents=2)
+        for c in (False, True)
+    }
+    for _ in range(2):
+        for agent in agents.values():
+            agent.update(b)
+    for p, q in zip(
+        agents[False]._online + agents[False]._target,
+        agents[True]._online + agents[True]._target,
+        strict=True,
+    ):
+        torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
