@@ -208,3 +208,17 @@ def test_kill_and_resume_subprocess(tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
     episodes = [int(r["episode"]) for r in _rows(out)]
     assert episodes == list(range(killed_at + 3))
+
+
+def test_stacked_seeds_are_independent_members(tmp_path: Path) -> None:
+    cfg = _config(tmp_path / "s", episodes=2, num_seeds=3)
+    t = Trainer(cfg)
+    t.run()
+    rows = _rows(tmp_path / "s")
+    assert [(r["episode"], r["member"]) for r in rows] == [
+        (str(e), str(j)) for e in range(2) for j in range(3)
+    ]
+    assert len({r["return"] for r in rows}) == 6  # own init, noise and episodes each
+    w = t.agent.actor.flat_params()[0]
+    assert not torch.equal(w[0], w[1])
+    assert policy_from_file(tmp_path / "s" / "policy.pt").actor.members == 1

@@ -95,6 +95,7 @@ def run(args: argparse.Namespace) -> int:
             max_steps=pick("max_steps", 400),
             checkpoint_every=pick("checkpoint_every", 10),
             threads=pick("threads", 1),
+            num_seeds=pick("num_seeds", 1),
             init=args.init,
             agent=overrides,
         )
@@ -138,6 +139,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--max-steps", type=int, help="steps per episode (400)")
     p.add_argument("--checkpoint-every", type=int, metavar="K", help="episodes (10)")
     p.add_argument("--threads", type=int, help="torch threads (1)")
+    p.add_argument(
+        "--num-seeds",
+        type=int,
+        metavar="N",
+        help="TD3/DDPG: N independent agents trained as one stacked ensemble (1)",
+    )
     p.add_argument("--bf16", action="store_true", help="bf16 matmuls (AMX); fp32 weights and Adam")
     p.add_argument(
         "--compile", action="store_true", help="torch.compile the updates (~30 s at start)"

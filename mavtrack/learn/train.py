@@ -59,6 +59,7 @@ METRICS_NAME = "metrics.csv"
 METRIC_COLUMNS: tuple[str, ...] = (
     "episode",
     "task",
+    "member",
     "return",
     "min_distance",
     "mean_distance",
@@ -100,6 +101,9 @@ class TrainConfig:
     """Checkpoint or policy file to start the nets from (fine-tuning)."""
     agent: dict[str, Any] = field(default_factory=dict)
     """Overrides of the algorithm's config (:class:`TD3Config` / :class:`MetaTD3Config`)."""
+    num_seeds: int = 1
+    """TD3/DDPG: train this many independent agents (own init, noise, replay and env
+    episodes) as one stacked ensemble; ``metrics.csv`` has one row per ``member``."""
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -109,6 +113,8 @@ class TrainConfig:
         self.tasks = tuple(self.tasks)
         if self.algo != "meta-td3" and len(self.tasks) != 1:
             raise ValueError(f"{self.algo} trains on one task, got {len(self.tasks)}")
+        if self.num_seeds < 1 or (self.algo == "meta-td3" and self.num_seeds != 1):
+            raise ValueError("num_seeds must be >= 1, and 1 for meta-td3")
         if self.episodes < 0 or self.max_steps < 1 or self.checkpoint_every < 1:
             raise ValueError("episodes >= 0, max_steps >= 1 and checkpoint_every >= 1 needed")
 
@@ -125,11 +131,12 @@ def make_agent_config(algo: str, overrides: dict[str, Any]) -> TD3Config:
     return cls(**overrides)
 
 
-def make_agent(algo: str, config: TD3Config, n_tasks: int, seed: int) -> TD3 | MetaTD3:
+def make_agent(algo: str, config: TD3Config, members: int, seed: int) -> TD3 | MetaTD3:
+    """Meta-TD3 over ``members`` tasks, or ``members`` stacked TD3/DDPG agents."""
     if algo == "meta-td3":
         assert isinstance(config, MetaTD3Config)
-        return MetaTD3(config, n_tasks, seed)
-    return TD3(config, agents=1, seed=seed)
+        return MetaTD3(config, members, seed)
+    return TD3(config, agents=members, seed=seed)
 
 
 def episode_seeds(seed: int, episode: int, n_tasks: int) -> list[int]:
@@ -159,7 +166,8 @@ class Trainer:
         self.ckpt_path = self.out / CHECKPOINT_NAME
         self.metrics_path = self.out / METRICS_NAME
         self.agent_config = make_agent_config(c.algo, c.agent)
-        self.tasks = [resolve_task(t) for t in c.tasks]
+        # One sub-env, replay buffer and agent member per task (Meta-TD3) or per seed.
+        self.tasks = [resolve_task(t) for t in c.tasks] * c.num_seeds
         self.n_tasks = len(self.tasks)
         self.agent = make_agent(c.algo, self.agent_config, self.n_tasks, c.seed)
         ac = self.agent_config
@@ -213,7 +221,8 @@ class Trainer:
         obj = load_file(self.ckpt_path, expect=CHECKPOINT_FORMAT)
         saved = obj["train_config"]
         mine = self._checkpoint_config()
-        for key in ("algo", "tasks", "seed", "max_steps"):
+        saved = {"num_seeds": 1, **saved}  # files from before num_seeds
+        for key in ("algo", "tasks", "seed", "max_steps", "num_seeds"):
             if saved.get(key) != mine[key]:
                 raise CheckpointError(
                     f"{self.ckpt_path}: cannot resume: {key} is {saved.get(key)!r} in the "
@@ -309,7 +318,8 @@ class Trainer:
                 {
                     "episode": self.episodes_done,
                     "task": task.name,
-                    **{k: m[k] for k in METRIC_COLUMNS[2:8]},
+                    "member": j,
+                    **{k: m[k] for k in METRIC_COLUMNS[3:9]},
                     "final_distance": float(distances[-1, j]),
                     "env_steps": self.env_steps,
                     "updates": updates // self.n_tasks,
