@@ -4,6 +4,7 @@ rejected and counted, and everything the simulator sends is signed."""
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import pytest
 
@@ -45,6 +46,13 @@ def test_signing_rejects_unsigned_and_wrongly_signed_commands():
                     client.command(mavlink.MAV_CMD_DO_SET_MODE, 1, CopterMode.LOITER, timeout_s=0.5)
                 else:
                     client.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout_s=0.5)
+        # The server thread counts them when it gets to them: poll, since a loaded
+        # machine may delay it past the clients' 0.5 s.
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and not (
+            server.events.counts["unsigned"] >= 1 and server.events.counts["bad_signature"] >= 1
+        ):
+            time.sleep(0.05)
         assert server.events.counts["unsigned"] >= 1
         assert server.events.counts["bad_signature"] >= 1
         assert server.vehicle.mode == CopterMode.GUIDED and not server.vehicle.armed
