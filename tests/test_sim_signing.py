@@ -21,9 +21,11 @@ WRONG = bytes(32)
 
 
 def test_signing_rejects_unsigned_and_wrongly_signed_commands():
-    good = VehicleClient("udpin:127.0.0.1:0", signing_key=KEY)
-    plain = VehicleClient("udpin:127.0.0.1:0")
-    wrong = VehicleClient("udpin:127.0.0.1:0", signing_key=WRONG)
+    # Distinct GCS ids: the vehicle pushes every ACK to every client, and only an ACK
+    # addressed to a client counts as the answer to its command.
+    good = VehicleClient("udpin:127.0.0.1:0", source_system=250, signing_key=KEY)
+    plain = VehicleClient("udpin:127.0.0.1:0", source_system=251)
+    wrong = VehicleClient("udpin:127.0.0.1:0", source_system=252, signing_key=WRONG)
     cfg = SimConfig(
         task="task1",
         lockstep=True,

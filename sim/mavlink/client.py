@@ -65,6 +65,8 @@ class VehicleClient:
             self.conn.setup_signing(signing_key, sign_outgoing=True)
         self.vehicle_sysid = VEHICLE_SYSID
         self.vehicle_compid = VEHICLE_COMPID
+        self.source_system = source_system
+        self.source_component = source_component
 
     @property
     def mav(self) -> mavlink.MAVLink:
@@ -150,8 +152,16 @@ class VehicleClient:
             )  # fmt: skip
         else:
             self.mav.command_long_send(self.vehicle_sysid, self.vehicle_compid, command, 0, *p)
-        ack = self.recv("COMMAND_ACK", timeout_s, condition=lambda m: m.command == command)
+        ack = self.recv("COMMAND_ACK", timeout_s, condition=lambda m: self._is_my_ack(m, command))
         return Ack(ack.command, ack.result, ack.result_param2)
+
+    def _is_my_ack(self, m: mavlink.MAVLink_message, command: int) -> bool:
+        """An ACK of ``command`` addressed to this client (or to everyone: ids 0).
+
+        The vehicle pushes every ACK to every GCS on the link; another GCS's ACK of the
+        same command must not be taken for ours.
+        """
+        return m.command == command and m.target_system in (0, self.source_system)
 
     def arm(self, arm: bool = True) -> Ack:
         return self.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0)
@@ -203,7 +213,7 @@ class VehicleClient:
             m = self.conn.recv_match(blocking=True, timeout=0.1)
             if m is None:
                 continue
-            if m.get_type() == "COMMAND_ACK" and m.command == MAV_CMD_STEP:
+            if m.get_type() == "COMMAND_ACK" and self._is_my_ack(m, MAV_CMD_STEP):
                 return Ack(m.command, m.result, m.result_param2)
             if msgs is not None:
                 msgs.append(m)
