@@ -12,6 +12,7 @@ function and any batch of bodies is vectorised.
 from __future__ import annotations
 
 import dataclasses
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -21,18 +22,18 @@ from sim.dynamics import HEADING, SPEED, X, Y, wrap_angle
 
 
 @dataclass(frozen=True)
-class MotionModel:
+class MotionModel(ABC):
     """Base class: a parameterised, stateless target motion model."""
 
     name: ClassVar[str] = "base"
     noise_dim: ClassVar[int] = 0
     """Standard normals consumed per body per decision step."""
 
+    @abstractmethod
     def controls(
         self, t: float, target: np.ndarray, uav: np.ndarray, noise: np.ndarray, dt: float
     ) -> tuple[np.ndarray, np.ndarray]:
         """(turn_rate, accel) for each body at time ``t`` (s since the start; scalar or (N,))."""
-        raise NotImplementedError  # pragma: no cover - abstract
 
     def params(self) -> dict[str, Any]:
         """The model's parameters, as written in a task file's ``[motion]`` table."""

@@ -13,22 +13,23 @@ from __future__ import annotations
 
 import math
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 
 
-class Clock:
+class Clock(ABC):
     """Interface: how far simulated time may advance, and how long to wait for it."""
 
     name = "clock"
     lockstep = False
 
+    @abstractmethod
     def sim_time(self, simulated_s: float) -> float:
         """Simulated time the server may reach now, given it has simulated ``simulated_s``."""
-        raise NotImplementedError  # pragma: no cover - interface
 
+    @abstractmethod
     def wall_wait_s(self, next_tick_s: float, simulated_s: float) -> float | None:
         """Wall seconds to wait before ``next_tick_s`` is due; None waits for input."""
-        raise NotImplementedError  # pragma: no cover - interface
 
     def describe(self) -> str:
         return self.name
