@@ -46,7 +46,7 @@ from mavtrack.learn.export import export_policy, weights_from_file
 from mavtrack.learn.meta_td3 import MetaTD3, MetaTD3Config
 from mavtrack.learn.nets import ACT_DIM, OBS_DIM
 from mavtrack.learn.td3 import TD3, TD3Config, ddpg_config
-from mavtrack.metrics import episode_metrics
+from mavtrack.metrics import METRIC_KEYS, episode_metrics
 from mavtrack.vector_env import TrackingVectorEnv
 from sim.tasks import TRAIN_TASKS, resolve_task
 
@@ -60,12 +60,7 @@ METRIC_COLUMNS: tuple[str, ...] = (
     "episode",
     "task",
     "member",
-    "return",
-    "min_distance",
-    "mean_distance",
-    "fluctuation",
-    "within_fraction",
-    "capture_step",
+    *METRIC_KEYS,
     "final_distance",
     "env_steps",
     "updates",
@@ -319,7 +314,7 @@ class Trainer:
                     "episode": self.episodes_done,
                     "task": task.name,
                     "member": j,
-                    **{k: m[k] for k in METRIC_COLUMNS[3:9]},
+                    **{k: m[k] for k in METRIC_KEYS},
                     "final_distance": float(distances[-1, j]),
                     "env_steps": self.env_steps,
                     "updates": updates // self.n_tasks,
