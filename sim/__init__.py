@@ -1,7 +1,10 @@
 """The world: Eq. 1 kinematics, target motion models, tasks, and the tracking geometry.
 
-``sim`` imports none of gymnasium, MAVLink or Rerun; the env, the MAVLink vehicle and the
-flight controller all build on it.
+The world modules (``sim.dynamics``, ``sim.targets``, ``sim.tasks``, ``sim.tracking``,
+``sim.world``) import none of gymnasium, MAVLink or Rerun; the env, the MAVLink vehicle
+and the flight controller all build on them. The MAVLink vehicle itself lives in
+:mod:`sim.mavlink`, with the protocol facts it shares with the controller in
+:mod:`sim.mavlink.protocol`.
 """
 
 from sim.dynamics import TARGET_LIMITS, UAV_LIMITS, Limits, kinematics_step, wrap_angle

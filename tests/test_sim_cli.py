@@ -13,7 +13,7 @@ import pytest
 
 from mavtrack.cli import main
 from sim.mavlink.client import VehicleClient
-from sim.mavlink.modes import CopterMode
+from sim.mavlink.protocol.modes import CopterMode
 
 pytestmark = pytest.mark.timeout(60)
 

@@ -11,8 +11,8 @@ import struct
 import numpy as np
 import pytest
 
-from sim.mavlink.dialect import mavlink, new_mav
-from sim.mavlink.modes import CopterMode
+from sim.mavlink.protocol.dialect import mavlink, new_mav
+from sim.mavlink.protocol.modes import CopterMode
 from sim.mavlink.server import MAV_CMD_STEP, SimConfig
 from sim.mavlink.testing import sim_and_client
 

@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from sim.mavlink.client import ClientTimeout, VehicleClient
-from sim.mavlink.dialect import mavlink
-from sim.mavlink.geo import to_e7
 from sim.mavlink.link import parse_address
-from sim.mavlink.modes import CopterMode
+from sim.mavlink.protocol.dialect import mavlink
+from sim.mavlink.protocol.geo import to_e7
+from sim.mavlink.protocol.ids import is_vehicle_heartbeat
+from sim.mavlink.protocol.modes import CopterMode
 from sim.mavlink.server import SimConfig, SimServer
-from sim.mavlink.services.heartbeat import TARGET_COMPID, is_vehicle_heartbeat
+from sim.mavlink.services.heartbeat import TARGET_COMPID
 from sim.mavlink.testing import SimThread, fly_policy_lockstep, sim_and_client
 from sim.tasks import get_task
 

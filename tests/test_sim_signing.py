@@ -9,8 +9,8 @@ import time
 import pytest
 
 from sim.mavlink.client import ClientTimeout, VehicleClient
-from sim.mavlink.dialect import mavlink
-from sim.mavlink.modes import CopterMode
+from sim.mavlink.protocol.dialect import mavlink
+from sim.mavlink.protocol.modes import CopterMode
 from sim.mavlink.server import SimConfig, SimServer
 from sim.mavlink.testing import SimThread
 
@@ -75,7 +75,7 @@ def test_signing_rejects_unsigned_and_wrongly_signed_commands():
 
 
 def test_signing_key_must_be_32_bytes():
-    from sim.mavlink.dialect import parse_signing_key
+    from sim.mavlink.protocol.dialect import parse_signing_key
 
     assert parse_signing_key("00" * 32) == bytes(32)
     for bad in ("00" * 31, "zz" * 32, ""):

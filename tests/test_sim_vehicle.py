@@ -12,9 +12,9 @@ import pytest
 from mavtrack.env import TrackingEnv, scale_action
 from mavtrack.pursuit import PursuitPolicy
 from sim.dynamics import HEADING, SPEED, UAV_LIMITS, X, Y, kinematics_step, make_state
-from sim.mavlink.geo import DEFAULT_HOME, GeoPoint, geo_to_ned, ned_to_geo
-from sim.mavlink.modes import CopterMode, base_mode
-from sim.mavlink.services.setpoint import eq1_setpoint
+from sim.mavlink.protocol.geo import DEFAULT_HOME, GeoPoint, geo_to_ned, ned_to_geo
+from sim.mavlink.protocol.modes import CopterMode, base_mode
+from sim.mavlink.protocol.setpoint import eq1_setpoint
 from sim.mavlink.target import TargetEmulator
 from sim.mavlink.vehicle import LandedState, Result, Vehicle, VelocityTarget
 from sim.tasks import get_task
@@ -52,8 +52,8 @@ def test_geo_round_trip_and_scale():
 
 
 def test_heartbeat_flags_follow_arducopter():
-    assert base_mode(CopterMode.STABILIZE, False) == 1 | 16 | 64
-    assert base_mode(CopterMode.GUIDED, True) == 1 | 16 | 64 | 8 | 128
+    assert base_mode(guided=False, armed=False) == 1 | 16 | 64
+    assert base_mode(guided=True, armed=True) == 1 | 16 | 64 | 8 | 128
 
 
 def test_takeoff_needs_guided_and_armed_and_climbs_at_wpnav_speed_up():
@@ -159,9 +159,10 @@ def test_target_matches_the_world_bit_for_bit(name):
     target.start(10.0, env.world.uav[0])
     rng = np.random.default_rng(1)
     for k in range(1, 120):
+        before = env.world.target[0].copy()
         env.step(rng.uniform(-1, 1, 2))
         mid = target.state_at(10.0 + k - 0.5)  # halfway along Eq. 1's straight step
         target.advance(10.0 + k, env.world.uav[0])
         np.testing.assert_array_equal(target.state_at(10.0 + k), env.world.target[0])
-        half = 0.5 * (env.world.target[0, [X, Y]] + target.history[-2][[X, Y]])
+        half = 0.5 * (env.world.target[0, [X, Y]] + before[[X, Y]])
         np.testing.assert_allclose(mid[[X, Y]], half, atol=1e-9)

@@ -29,7 +29,7 @@ import time
 
 from sim.dynamics import make_state
 from sim.mavlink.client import VehicleClient
-from sim.mavlink.modes import CopterMode
+from sim.mavlink.protocol.modes import CopterMode
 from sim.mavlink.vehicle import LandedState, Vehicle, VelocityTarget
 
 

@@ -109,7 +109,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _signing_key(args: argparse.Namespace) -> bytes | None:
-    from sim.mavlink.dialect import parse_signing_key
+    from sim.mavlink.protocol.dialect import parse_signing_key
 
     if args.signing_key and args.signing_key_file:
         raise CLIError("give --signing-key or --signing-key-file, not both")
@@ -129,8 +129,8 @@ def _signing_key(args: argparse.Namespace) -> bytes | None:
 
 def build_config(args: argparse.Namespace):
     """The :class:`sim.mavlink.server.SimConfig` for parsed arguments; CLIError if bad."""
-    from sim.mavlink.geo import GeoPoint
     from sim.mavlink.link import is_loopback, parse_address
+    from sim.mavlink.protocol.geo import GeoPoint
     from sim.mavlink.server import SimConfig
     from sim.mavlink.services.telemetry import STREAM_GROUPS
     from sim.tasks import TaskFileError, resolve_task

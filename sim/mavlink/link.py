@@ -18,7 +18,7 @@ import socket
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
-from sim.mavlink.dialect import MAVLink, mavlink
+from sim.mavlink.protocol.dialect import MAVLink, mavlink
 
 Address = tuple[str, int]
 

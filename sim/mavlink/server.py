@@ -27,11 +27,11 @@ from typing import Any
 
 from sim.dynamics import SPEED, Limits
 from sim.mavlink.clock import Clock, LockstepClock, make_clock
-from sim.mavlink.dialect import mavlink, new_mav, new_signing
 from sim.mavlink.events import EventLog, log
-from sim.mavlink.geo import DEFAULT_HOME, GeoPoint, ned_to_geo, to_e7
 from sim.mavlink.link import Address, LinkWriter, UdpLink, parse_datagram
-from sim.mavlink.modes import CopterMode
+from sim.mavlink.protocol.dialect import mavlink, new_mav, new_signing
+from sim.mavlink.protocol.geo import DEFAULT_HOME, GeoPoint, ned_to_geo, to_e7
+from sim.mavlink.protocol.modes import CopterMode
 from sim.mavlink.services.command import (
     ALREADY_ACKED,
     CommandReply,

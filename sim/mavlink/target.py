@@ -38,8 +38,6 @@ class TargetEmulator:
         """Simulated time of target step 0; None until :meth:`start`."""
         self.prev = start
         self.next = start.copy()
-        self.history: list[np.ndarray] = [start.copy()]
-        """States at each whole decision step since the start."""
 
     @property
     def started(self) -> bool:
@@ -68,7 +66,6 @@ class TargetEmulator:
         while now_s - self.start_time_s >= (self.step_index + 1) * self.dt - 1e-9:
             self.prev = self.next
             self.step_index += 1
-            self.history.append(self.prev.copy())
             self._decide(uav)
 
     def state_at(self, now_s: float) -> np.ndarray:

@@ -17,11 +17,11 @@ from typing import Any
 import numpy as np
 
 from sim.mavlink.client import VehicleClient
-from sim.mavlink.geo import GeoPoint, geo_to_ned
-from sim.mavlink.modes import CopterMode
+from sim.mavlink.protocol.geo import GeoPoint, geo_to_ned
+from sim.mavlink.protocol.modes import CopterMode
+from sim.mavlink.protocol.setpoint import eq1_setpoint
 from sim.mavlink.server import SimConfig, SimServer, SimSummary
 from sim.mavlink.services.heartbeat import TARGET_SYSID
-from sim.mavlink.services.setpoint import eq1_setpoint
 from sim.mavlink.vehicle import LandedState
 from sim.tasks import Task
 from sim.tracking import observation

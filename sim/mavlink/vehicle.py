@@ -26,7 +26,7 @@ from enum import IntEnum
 import numpy as np
 
 from sim.dynamics import HEADING, SPEED, UAV_LIMITS, Limits, X, Y, kinematics_step, wrap_angle
-from sim.mavlink.modes import ARMABLE_MODES, GUIDED_MODES, SUPPORTED_MODES, CopterMode
+from sim.mavlink.protocol.modes import ARMABLE_MODES, GUIDED_MODES, SUPPORTED_MODES, CopterMode
 
 GRAVITY_M_S2 = 9.80665
 FORCE_DISARM_MAGIC = 21196.0

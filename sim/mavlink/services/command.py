@@ -12,8 +12,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from sim.mavlink.dialect import MAVLink, mavlink
 from sim.mavlink.events import EventLog
+from sim.mavlink.protocol.dialect import MAVLink, command_name, mavlink, result_name
 
 
 @dataclass(frozen=True)
@@ -42,16 +42,6 @@ ALREADY_ACKED = CommandReply(-1)
 """A handler's reply when it sent the ACK itself (before a requested message)."""
 
 Handler = Callable[[CommandRequest], CommandReply | int]
-
-
-def command_name(cmd: int) -> str:
-    entry = mavlink.enums["MAV_CMD"].get(cmd)
-    return entry.name.removeprefix("MAV_CMD_") if entry is not None else f"CMD_{cmd}"
-
-
-def result_name(result: int) -> str:
-    entry = mavlink.enums["MAV_RESULT"].get(result)
-    return entry.name.removeprefix("MAV_RESULT_") if entry is not None else str(result)
 
 
 class CommandService:

@@ -7,7 +7,7 @@ refused with MAV_MISSION_NO_SPACE.
 
 from __future__ import annotations
 
-from sim.mavlink.dialect import MAVLink, mavlink
+from sim.mavlink.protocol.dialect import MAVLink, mavlink
 
 
 class MissionService:

@@ -12,8 +12,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from sim.mavlink.dialect import MAVLink, mavlink
 from sim.mavlink.events import EventLog
+from sim.mavlink.protocol.dialect import MAVLink, mavlink
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from sim.mavlink.dialect import MAVLink, mavlink
-from sim.mavlink.geo import GeoPoint, ned_to_geo, to_e7
+from sim.mavlink.protocol.dialect import MAVLink, mavlink
+from sim.mavlink.protocol.geo import GeoPoint, ned_to_geo, to_e7
 from sim.mavlink.vehicle import Vehicle
 
 SENSORS = (

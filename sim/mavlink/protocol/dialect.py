@@ -52,3 +52,15 @@ def new_mav(src_system: int, src_component: int, signing: MAVLinkSigning | None 
     if signing is not None:
         mav.signing = signing
     return mav
+
+
+def command_name(cmd: int) -> str:
+    """``"NAV_TAKEOFF"`` for 22; ``"CMD_n"`` for numbers the dialect does not know."""
+    entry = mavlink.enums["MAV_CMD"].get(cmd)
+    return entry.name.removeprefix("MAV_CMD_") if entry is not None else f"CMD_{cmd}"
+
+
+def result_name(result: int) -> str:
+    """``"DENIED"`` for 2: a MAV_RESULT without its prefix."""
+    entry = mavlink.enums["MAV_RESULT"].get(result)
+    return entry.name.removeprefix("MAV_RESULT_") if entry is not None else str(result)
