@@ -30,6 +30,10 @@ class Rollout:
     distances: np.ndarray
     """(T, N) metres, after each step."""
     seeds: list[int] = field(default_factory=list)
+    reward_terms: dict[str, np.ndarray] = field(default_factory=dict)
+    """``r_d``, ``r_psi``, ``r_e`` (Eqs. 6-8), each ``(T, N)``; they sum to ``rewards``."""
+    dt: float = 1.0
+    """Seconds of vehicle time per step."""
 
 
 @dataclass
@@ -59,13 +63,17 @@ def rollout(
     actions = np.empty((steps, n, 2), dtype=np.float32)
     rewards = np.empty((steps, n))
     distances = np.empty((steps, n))
+    terms = {k: np.empty((steps, n)) for k in ("r_d", "r_psi", "r_e")}
     uav[0], target[0] = env.world.uav, env.world.target
     for t in range(steps):
         a = np.asarray(policy.act(obs), dtype=np.float32).reshape(n, 2)
         obs, r, _term, _trunc, info = env.step(a)
         actions[t], rewards[t], distances[t] = a, r, info["distance"]
+        for k, v in terms.items():
+            v[t] = info[k]
         uav[t + 1], target[t + 1] = env.world.uav, env.world.target
-    return Rollout(uav, target, actions, rewards, distances, list(seeds))
+    dt = float(task.uav_limits.dt)
+    return Rollout(uav, target, actions, rewards, distances, list(seeds), terms, dt)
 
 
 def evaluate(

@@ -115,8 +115,8 @@ def test_eval_records_a_real_rrd(tmp_path):
     rows: dict[str, int] = {}
     for chunk in store.stream():
         rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
-    assert rows["/world/ep0/uav"] >= 401 and rows["/world/ep1/target"] >= 401
-    assert rows["/metrics/ep1/distance"] == 400
+    assert rows["/ep0/world/uav"] >= 401 and rows["/ep1/world/target"] >= 401
+    assert rows["/ep1/distance/d"] == 400 + 1  # + its static series style
     assert "/summary" in rows
     rerun_cli = [sys.executable, "-m", "rerun", "rrd", "verify", str(path)]
     done = subprocess.run(rerun_cli, capture_output=True, text=True, timeout=120)

@@ -60,7 +60,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         default="band",
         help="r_e reading: §4.1 band (default) or Eq. 8 literally",
     )
-    p.add_argument("--record", metavar="PATH.rrd", help="write the rollouts to a Rerun file")
+    p.add_argument(
+        "--record",
+        metavar="PATH.rrd",
+        help="write the rollouts to a Rerun file (docs/recording.md); with several tasks, "
+        "one file each, PATH-<task>.rrd",
+    )
+    p.add_argument("--spawn", action="store_true", help="stream the rollouts to a new Rerun viewer")
+    p.add_argument(
+        "--connect",
+        metavar="ADDR",
+        help="stream the rollouts to a running Rerun viewer (HOST:PORT, PORT or a "
+        "rerun+http://HOST:PORT/proxy URL)",
+    )
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=run)
 
@@ -86,8 +98,19 @@ def run(args: argparse.Namespace) -> int:
         policy = load_policy(args.policy, seed=args.seed)
     except (ValueError, OSError) as exc:
         raise CLIError(str(exc)) from None
+    if args.record and not args.record.endswith(".rrd"):
+        raise CLIError(f"--record wants a .rrd path, got {args.record!r}")
+    if args.connect is not None:
+        from mavtrack.recording.stream import grpc_url
+
+        try:
+            grpc_url(args.connect)
+        except ValueError as exc:
+            raise CLIError(str(exc)) from None
+    live = bool(args.spawn or args.connect)
     rp = RewardParams(band_mode=args.band_mode)
     results: list[EvalResult] = []
+    recorded: list[str] = []
     for task in tasks:
         res = evaluate(
             policy,
@@ -96,17 +119,23 @@ def run(args: argparse.Namespace) -> int:
             args.seed,
             args.steps,
             rp,
-            keep_rollout=bool(args.record),
+            keep_rollout=bool(args.record) or live,
         )
         results.append(res)
-    if args.record:
-        from mavtrack.recording import record_eval
+        if args.record or live:
+            from mavtrack.recording import record_eval
 
-        for res in results:
             path = args.record
-            if len(results) > 1:
+            if path and len(tasks) > 1:
                 path = path.removesuffix(".rrd") + f"-{res.task}.rrd"
-            record_eval(path, res)
+            try:
+                out = record_eval(
+                    path, res, reward_params=rp, spawn=args.spawn, connect=args.connect
+                )
+            except (OSError, RuntimeError, ValueError) as exc:
+                raise CLIError(f"cannot record: {exc}") from None
+            if out is not None:
+                recorded.append(str(out))
     if args.json:
         objs = [
             {"task": r.task, "policy": r.policy, "seed": r.seed}
@@ -138,6 +167,6 @@ def run(args: argparse.Namespace) -> int:
             f"{s['capture_rate']:.0%}",
         )
     Console().print(table)
-    if args.record:
-        Console(stderr=True).print(f"recorded to {args.record}")
+    if recorded:
+        Console(stderr=True).print(f"recorded to {', '.join(recorded)}")
     return 0
