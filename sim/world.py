@@ -96,10 +96,11 @@ class TrackingWorld:
     def distance(self) -> np.ndarray:
         return distance(self.uav, self.target)
 
-    def step(self, turn_rate: np.ndarray, accel: np.ndarray) -> dict[str, np.ndarray]:
-        """Advance every episode one step with UAV controls in physical units.
+    def next_target(self) -> np.ndarray:
+        """The targets' states after this step (step 1 of the module docstring), ``(N, 4)``.
 
-        Returns the reward and its terms, each ``(N,)``.
+        They depend on the states at t only, not on this step's UAV action, so a planner
+        may read them before choosing the action (``mavtrack/hindsight.py``).
         """
         new_target = np.empty_like(self.target)
         step_idx = np.minimum(self.t, self.max_steps - 1)
@@ -109,6 +110,14 @@ class TrackingWorld:
                 self.t[idx] * self.dt, self.target[idx], self.uav[idx], noise, self.dt
             )
             new_target[idx] = kinematics_step(self.target[idx], omega_t, n_t, task.target_limits)
+        return new_target
+
+    def step(self, turn_rate: np.ndarray, accel: np.ndarray) -> dict[str, np.ndarray]:
+        """Advance every episode one step with UAV controls in physical units.
+
+        Returns the reward and its terms, each ``(N,)``.
+        """
+        new_target = self.next_target()
         new_uav = np.empty_like(self.uav)
         for task, idx in self._groups:
             new_uav[idx] = kinematics_step(
