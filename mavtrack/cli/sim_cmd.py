@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import signal
 import sys
 from pathlib import Path
@@ -16,9 +17,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "sim",
         help="run a MAVLink vehicle + moving target that GCS tools accept as a live copter",
         description=(
-            "Simulate an ArduPilot-like copter (sysid 1) flying the env's Eq. 1 dynamics at "
-            "fixed altitude, and the task's moving target (sysid 2, GLOBAL_POSITION_INT and "
-            "FOLLOW_TARGET). Like ArduPilot SITL it pushes MAVLink 2 to --udp; see docs/sim.md."
+            "Simulate a copter (sysid 1) that answers as ArduPilot Copter or as PX4, flying the "
+            "env's Eq. 1 dynamics at fixed altitude, and the task's moving target (sysid 2, "
+            "GLOBAL_POSITION_INT and FOLLOW_TARGET). Like SITL it pushes MAVLink 2 to --udp; "
+            "faults can be injected at set simulated times. See docs/sim.md."
         ),
     )
     link = p.add_argument_group("link")
@@ -49,6 +51,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=Path,
         metavar="FILE",
         help="read the signing key (64 hex digits) from FILE instead (not visible in ps)",
+    )
+    vehicle = p.add_argument_group("vehicle")
+    vehicle.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4"),
+        default="ardupilot",
+        help="which autopilot the vehicle answers as: modes, heartbeat, rules, parameters "
+        "(default %(default)s)",
+    )
+    vehicle.add_argument(
+        "--sysid",
+        type=int,
+        default=1,
+        metavar="N",
+        help="the vehicle's MAVLink system id, 1-250 except the target's 2 (default %(default)s)",
     )
     world = p.add_argument_group("world")
     world.add_argument(
@@ -101,6 +118,39 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="initial stream rate, e.g. SR0_POSITION=10 (repeatable)",
     )
     clock.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
+    faults = p.add_argument_group(
+        "fault injection", "times are simulated seconds since boot (the same at any --speedup)"
+    )
+    faults.add_argument(
+        "--drop-target-after",
+        type=float,
+        metavar="S",
+        help="the target stops broadcasting (heartbeat, GLOBAL_POSITION_INT, FOLLOW_TARGET)",
+    )
+    faults.add_argument(
+        "--freeze-telemetry-after",
+        type=float,
+        metavar="S",
+        help="position, attitude and velocity telemetry stop; heartbeats go on",
+    )
+    faults.add_argument(
+        "--silence-after",
+        type=float,
+        metavar="S",
+        help="the vehicle sends nothing more, heartbeats included (a lost link); it still "
+        "obeys what it hears",
+    )
+    faults.add_argument(
+        "--refuse-arm",
+        action="store_true",
+        help="refuse every arm request (ArduPilot: FAILED, PX4: TEMPORARILY_REJECTED)",
+    )
+    faults.add_argument(
+        "--mode-change-after",
+        nargs=2,
+        metavar=("S", "MODE"),
+        help="a pilot takes over: switch to MODE at S, e.g. LOITER (ArduPilot) or POSCTL (PX4)",
+    )
     out = p.add_argument_group("output")
     out.add_argument("--json", metavar="PATH", help="write the exit summary as JSON ('-': stdout)")
     out.add_argument("-v", "--verbose", action="store_true", help="log every routine event")
@@ -130,8 +180,10 @@ def _signing_key(args: argparse.Namespace) -> bytes | None:
 def build_config(args: argparse.Namespace):
     """The :class:`sim.mavlink.server.SimConfig` for parsed arguments; CLIError if bad."""
     from sim.mavlink.link import is_loopback, parse_address
+    from sim.mavlink.persona import persona
     from sim.mavlink.protocol.geo import GeoPoint
-    from sim.mavlink.server import SimConfig
+    from sim.mavlink.server import MAX_SYSID, SimConfig, make_faults
+    from sim.mavlink.services.heartbeat import TARGET_SYSID
     from sim.mavlink.services.telemetry import STREAM_GROUPS
     from sim.tasks import TaskFileError, resolve_task
 
@@ -179,6 +231,32 @@ def build_config(args: argparse.Namespace):
         raise CLIError("--physics-hz must be in [1, 1000]")
     if args.duration is not None and not args.duration > 0:
         raise CLIError("--duration must be positive")
+    if not 1 <= args.sysid <= MAX_SYSID or args.sysid == TARGET_SYSID:
+        raise CLIError(
+            f"--sysid must be in 1..{MAX_SYSID} and not {TARGET_SYSID} (the target's), "
+            f"got {args.sysid}"
+        )
+    for flag in ("drop_target_after", "freeze_telemetry_after", "silence_after"):
+        value = getattr(args, flag)
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise CLIError(f"--{flag.replace('_', '-')} must be a time >= 0 s, got {value}")
+    mode_change = None
+    if args.mode_change_after:
+        at_text, mode_name = args.mode_change_after
+        try:
+            at = float(at_text)
+        except ValueError:
+            raise CLIError(
+                f"--mode-change-after S MODE: S must be a number, got {at_text!r}"
+            ) from None
+        mode_change = (at, mode_name)
+        try:
+            make_faults(
+                SimConfig(autopilot=args.autopilot, mode_change_after=mode_change),
+                persona(args.autopilot),
+            )
+        except ValueError as exc:
+            raise CLIError(f"--mode-change-after: {exc}") from None
     return SimConfig(
         task=task,
         push=push,
@@ -194,6 +272,13 @@ def build_config(args: argparse.Namespace):
         target_rate_hz=args.target_rate,
         duration_s=args.duration,
         rates_hz=rates,
+        autopilot=args.autopilot,
+        sysid=args.sysid,
+        drop_target_after_s=args.drop_target_after,
+        freeze_telemetry_after_s=args.freeze_telemetry_after,
+        silence_after_s=args.silence_after,
+        refuse_arm=args.refuse_arm,
+        mode_change_after=mode_change,
     )
 
 

@@ -12,7 +12,7 @@ import time
 from sim.mavlink.protocol.client import Ack, ClientTimeout, MavClient
 from sim.mavlink.protocol.dialect import mavlink
 from sim.mavlink.protocol.ids import DEFAULT_TARGET_SYSID, GCS_SYSID
-from sim.mavlink.protocol.modes import CopterMode
+from sim.mavlink.protocol.modes import Autopilot, CopterMode, ModeTable, mode_table
 from sim.mavlink.server import MAV_CMD_STEP
 
 __all__ = ["Ack", "ClientTimeout", "VehicleClient"]
@@ -30,10 +30,15 @@ class VehicleClient(MavClient):
     ) -> None:
         super().__init__(device, source_system, source_component, signing_key)
 
+    def modes(self) -> ModeTable:
+        """The mode table of the vehicle's autopilot, from its last heartbeat."""
+        hb = self.latest("HEARTBEAT")
+        return mode_table(Autopilot.from_heartbeat(hb.autopilot) if hb else Autopilot.ARDUPILOT)
+
     def set_mode(self, mode: CopterMode | int) -> Ack:
-        return self.command(
-            mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, int(mode)
-        )
+        """DO_SET_MODE by ``custom_mode``, as MAVSDK sends it: param2 = the mode
+        (ArduPilot), or param2 = main and param3 = sub mode (PX4)."""
+        return self.command(mavlink.MAV_CMD_DO_SET_MODE, *self.modes().set_mode_params(int(mode)))
 
     STEP_CHUNK_TICKS = 25
     """Most ticks asked for in one lockstep STEP. Each tick's telemetry is one datagram;

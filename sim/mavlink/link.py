@@ -236,10 +236,16 @@ class UdpLink:
 
 
 class LinkWriter:
-    """The ``file`` of a pymavlink encoder: every packed frame goes to the link."""
+    """The ``file`` of a pymavlink encoder: every packed frame goes to the link, unless
+    ``muted`` (fault injection: a system that stops sending)."""
 
     def __init__(self, link: UdpLink) -> None:
         self.link = link
+        self.muted = False
+        self.dropped = 0
 
     def write(self, data: bytes) -> None:
+        if self.muted:
+            self.dropped += 1
+            return
         self.link.send(bytes(data))

@@ -1,4 +1,7 @@
-"""The ``mavtrack sim`` process: a vehicle (sysid 1) and a target (sysid 2) on one link.
+"""The ``mavtrack sim`` process: a vehicle (sysid 1 by default) and a target (sysid 2) on
+one link. The vehicle answers as ArduPilot Copter or as PX4 (its
+:class:`~sim.mavlink.persona.Persona`), and faults can be injected at set simulated times
+(:class:`Faults`).
 
 One thread runs everything: wait on the sockets until the next physics tick is due (the
 clock says when), handle every datagram, run the due ticks. Each tick moves the vehicle
@@ -29,9 +32,9 @@ from sim.dynamics import SPEED, Limits
 from sim.mavlink.clock import Clock, LockstepClock, make_clock
 from sim.mavlink.events import EventLog, log
 from sim.mavlink.link import Address, LinkWriter, UdpLink, parse_datagram
+from sim.mavlink.persona import Persona, Result, persona
 from sim.mavlink.protocol.dialect import mavlink, new_mav, new_signing
 from sim.mavlink.protocol.geo import DEFAULT_HOME, GeoPoint, ned_to_geo, to_e7
-from sim.mavlink.protocol.modes import CopterMode
 from sim.mavlink.services.command import (
     ALREADY_ACKED,
     CommandReply,
@@ -44,7 +47,6 @@ from sim.mavlink.services.heartbeat import (
     TARGET_COMPID,
     TARGET_SYSID,
     VEHICLE_COMPID,
-    VEHICLE_SYSID,
     target_heartbeat,
     vehicle_heartbeat,
 )
@@ -55,6 +57,7 @@ from sim.mavlink.services.telemetry import (
     BUILDERS,
     DATA_STREAM_GROUPS,
     DEFAULT_RATES_HZ,
+    KINEMATIC_MESSAGES,
     STREAM_GROUPS,
     TelemetryStreams,
     VehicleSnapshot,
@@ -71,6 +74,11 @@ MAX_INTERVAL_US = 60_000_000
 """Longest SET_MESSAGE_INTERVAL accepted (60 s; MESSAGE_INTERVAL carries an int32)."""
 
 PARAM_MESSAGES = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
+MAX_SYSID = 250
+"""Highest vehicle system id accepted (MAVLink's 251-255 are GCS and tool ids by custom)."""
+
+
+VEHICLE_SYSID_DEFAULT = 1
 
 
 @dataclass
@@ -104,31 +112,38 @@ class SimConfig:
     """Stop after this much simulated time (None: run until stopped)."""
     rates_hz: dict[str, float] = field(default_factory=dict)
     """Overrides of the SR0_* stream rates."""
+    autopilot: str = "ardupilot"
+    """The vehicle's persona: ``"ardupilot"`` (Copter) or ``"px4"``."""
+    sysid: int = VEHICLE_SYSID_DEFAULT
+    """The vehicle's MAVLink system id (SYSID_THISMAV / MAV_SYS_ID); not the target's 2."""
+    drop_target_after_s: float | None = None
+    """Fault: the target stops broadcasting (heartbeat and positions) at this sim time."""
+    freeze_telemetry_after_s: float | None = None
+    """Fault: position, attitude and velocity telemetry stop at this sim time; heartbeats,
+    SYS_STATUS, EXTENDED_SYS_STATE and HOME_POSITION go on."""
+    silence_after_s: float | None = None
+    """Fault: the vehicle sends nothing more from this sim time (a lost downlink); it still
+    hears and obeys. Lockstep STEP ACKs still go out."""
+    refuse_arm: bool = False
+    """Fault: every arm request is refused (ArduPilot FAILED, PX4 TEMPORARILY_REJECTED)."""
+    mode_change_after: tuple[float, str] | None = None
+    """Fault: (time, mode name): a pilot switches the vehicle to that mode at that time."""
 
 
-def make_params(config: SimConfig, limits: Limits) -> ParamTable:
-    """The parameter set: limits, GUID_TIMEOUT, climb/descent, stream and target rates."""
-    v = VehicleParams()
+def make_params(config: SimConfig, vp: VehicleParams, who: Persona) -> ParamTable:
+    """The parameter set: the persona's own (GUID_TIMEOUT, ... or COM_OF_LOSS_T, ...), the
+    Eq. 1 limits, stream and target rates, and the read-only system id."""
     specs = [
-        ParamSpec(
-            "GUID_TIMEOUT",
-            v.guid_timeout_s,
-            0.1,
-            60.0,
-            "s",
-            "brake after this long without a setpoint",
-        ),
+        ParamSpec(b.name, getattr(vp, b.field) / b.scale, b.min, b.max, b.unit, b.description)
+        for b in who.params
+    ]
+    limits = vp.limits
+    specs += [
         ParamSpec("LIM_SPEED_MAX", limits.speed_max, 0.5, 50.0, "m/s", "Eq. 1 speed bound"),
         ParamSpec("LIM_ACCEL_MAX", limits.accel_max, 0.1, 20.0, "m/s/s", "Eq. 1 |n| bound"),
         ParamSpec(
             "LIM_YAWRATE_MAX", limits.turn_rate_max, 0.1, 10.0, "rad/s", "Eq. 1 |omega| bound"
         ),
-        ParamSpec("WPNAV_SPEED_UP", v.climb_m_s * 100, 10.0, 1000.0, "cm/s", "takeoff climb rate"),
-        ParamSpec(
-            "WPNAV_SPEED_DN", v.descent_m_s * 100, 10.0, 500.0, "cm/s", "landing descent rate"
-        ),
-        ParamSpec("LAND_SPEED", v.land_m_s * 100, 10.0, 200.0, "cm/s", "final descent rate"),
-        ParamSpec("RTL_SPEED", v.rtl_speed_m_s * 100, 50.0, 2000.0, "cm/s", "RTL horizontal speed"),
     ]
     for group in STREAM_GROUPS:
         rate = config.rates_hz.get(group, DEFAULT_RATES_HZ[group])
@@ -139,9 +154,53 @@ def make_params(config: SimConfig, limits: Limits) -> ParamTable:
         ParamSpec("TGT_RATE", config.target_rate_hz, 0.0, 50.0, "Hz", "target broadcast rate")
     )
     specs.append(
-        ParamSpec("SYSID_THISMAV", VEHICLE_SYSID, 1, 1, "", "vehicle system id", read_only=True)
-    )
+        ParamSpec(
+            who.sysid_param, config.sysid, config.sysid, config.sysid, "", "vehicle system id",
+            read_only=True,
+        )
+    )  # fmt: skip
     return ParamTable(specs)
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Fault injection at simulated times (seconds since boot); None: never."""
+
+    drop_target_after_s: float | None = None
+    freeze_telemetry_after_s: float | None = None
+    silence_after_s: float | None = None
+    refuse_arm: bool = False
+    mode_change_after_s: float | None = None
+    mode_change_to: int | None = None
+
+    @staticmethod
+    def due(at_s: float | None, now_s: float) -> bool:
+        return at_s is not None and now_s >= at_s - 1e-9
+
+
+def make_faults(config: SimConfig, who: Persona) -> Faults:
+    """Validated :class:`Faults` of ``config``; ValueError names the bad field."""
+    for name in ("drop_target_after_s", "freeze_telemetry_after_s", "silence_after_s"):
+        value = getattr(config, name)
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise ValueError(f"{name} must be a time >= 0 s, got {value}")
+    at, mode = None, None
+    if config.mode_change_after is not None:
+        at, name = config.mode_change_after
+        if not (math.isfinite(at) and at >= 0):
+            raise ValueError(f"mode change time must be >= 0 s, got {at}")
+        mode = who.modes.parse(name)
+        if who.mode(mode) is None:
+            flown = ", ".join(who.mode_name(m) for m in who.behaviours)
+            raise ValueError(f"{who.name} mode {name!r} is not simulated (choose {flown})")
+    return Faults(
+        config.drop_target_after_s,
+        config.freeze_telemetry_after_s,
+        config.silence_after_s,
+        config.refuse_arm,
+        at,
+        mode,
+    )
 
 
 @dataclass
@@ -191,6 +250,14 @@ class SimServer:
             raise ValueError(f"physics rate must be in [1, 1000] Hz, got {config.physics_hz}")
         if config.target_start not in ("airborne", "boot"):
             raise ValueError("target_start must be 'airborne' or 'boot'")
+        if not 1 <= config.sysid <= MAX_SYSID or config.sysid == TARGET_SYSID:
+            raise ValueError(
+                f"vehicle sysid must be in [1, {MAX_SYSID}] and not the target's "
+                f"{TARGET_SYSID}, got {config.sysid}"
+            )
+        self.persona = persona(config.autopilot)
+        self.faults = make_faults(config, self.persona)
+        self.sysid = config.sysid
         self.config = config
         self.task = resolve_task(config.task)
         self.clock = clock or make_clock(config.speedup, config.lockstep)
@@ -199,16 +266,19 @@ class SimServer:
         self.events = EventLog(logger, wall=wall)
         self.link = UdpLink(config.push, config.listen, config.bind_host)
         self.signing = new_signing(config.signing_key)
-        writer = LinkWriter(self.link)
-        self.mav = new_mav(VEHICLE_SYSID, VEHICLE_COMPID, self.signing)
-        self.mav.file = writer
+        self.vehicle_writer = LinkWriter(self.link)
+        self.target_writer = LinkWriter(self.link)
+        self.mav = new_mav(self.sysid, VEHICLE_COMPID, self.signing)
+        self.mav.file = self.vehicle_writer
         self.target_mav = new_mav(TARGET_SYSID, TARGET_COMPID, self.signing)
-        self.target_mav.file = writer
+        self.target_mav.file = self.target_writer
         self.parser = new_mav(0, 0, self.signing)
 
-        self.vehicle = Vehicle(self.task.uav.state(), VehicleParams(limits=self.task.uav_limits))
+        vp = VehicleParams(limits=self.task.uav_limits, **self.persona.vehicle_defaults)
+        self.vehicle = Vehicle(self.task.uav.state(), vp, self.persona)
+        self.vehicle.arming_refused = self.faults.refuse_arm
         self.target = TargetEmulator(self.task, config.seed)
-        self.params = make_params(config, self.task.uav_limits)
+        self.params = make_params(config, vp, self.persona)
         self.params.on_change.append(self._apply_param)
         self.streams = TelemetryStreams({g: self.params.get(g) for g in STREAM_GROUPS})
         self.commands = CommandService(self.mav, self.events)
@@ -218,6 +288,9 @@ class SimServer:
         self._register_commands()
 
         self.ticks = 0
+        self._logged_mode_changes = 0
+        self.fault_log: list[tuple[float, str]] = []
+        """(sim time, what) of every fault that took effect."""
         self.datagrams_in = 0
         self.messages_in = 0
         self._next_wall_heartbeat = wall()
@@ -226,6 +299,7 @@ class SimServer:
         self.stop_reason = "stopped"
         if self.target_start_boot:
             self.target.start(0.0, self.vehicle.state)
+        self._apply_faults()
 
     # --- configuration ------------------------------------------------------------------
 
@@ -241,22 +315,17 @@ class SimServer:
         """Make a parameter change take effect; ValueError refuses it (e.g. bad limits)."""
         vp = self.vehicle.params
         lim = vp.limits
-        if name == "GUID_TIMEOUT":
-            vp.guid_timeout_s = value
+        binding = self.persona.binding(name)
+        if binding is not None:
+            if binding.integer and value != int(value):
+                raise ValueError(f"{name} takes whole numbers")
+            setattr(vp, binding.field, value * binding.scale)
         elif name == "LIM_SPEED_MAX":
             vp.limits = Limits(lim.speed_min, value, lim.accel_max, lim.turn_rate_max, lim.dt)
         elif name == "LIM_ACCEL_MAX":
             vp.limits = Limits(lim.speed_min, lim.speed_max, value, lim.turn_rate_max, lim.dt)
         elif name == "LIM_YAWRATE_MAX":
             vp.limits = Limits(lim.speed_min, lim.speed_max, lim.accel_max, value, lim.dt)
-        elif name == "WPNAV_SPEED_UP":
-            vp.climb_m_s = value / 100.0
-        elif name == "WPNAV_SPEED_DN":
-            vp.descent_m_s = value / 100.0
-        elif name == "LAND_SPEED":
-            vp.land_m_s = value / 100.0
-        elif name == "RTL_SPEED":
-            vp.rtl_speed_m_s = value / 100.0
         elif name in STREAM_GROUPS:
             self.streams.set_group_rate(name, value)
 
@@ -264,11 +333,14 @@ class SimServer:
         reg = self.commands.register
         reg(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, self._cmd_arm)
         reg(mavlink.MAV_CMD_DO_SET_MODE, self._cmd_set_mode)
-        reg(mavlink.MAV_CMD_NAV_TAKEOFF, lambda r: int(self.vehicle.takeoff(r.param(7))))
+        reg(
+            mavlink.MAV_CMD_NAV_TAKEOFF,
+            lambda r: int(self.vehicle.takeoff(r.param(7), self.config.home.alt_m)),
+        )
         reg(mavlink.MAV_CMD_NAV_LAND, lambda r: int(self.vehicle.land()))
         reg(
             mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
-            lambda r: int(self.vehicle.set_mode(CopterMode.RTL)),
+            lambda r: int(self.vehicle.set_mode(self.persona.modes.rtl)),
         )
         reg(mavlink.MAV_CMD_REQUEST_MESSAGE, self._cmd_request_message)
         reg(mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, self._cmd_autopilot_version)
@@ -286,10 +358,16 @@ class SimServer:
         return int(self.vehicle.arm(p1 == 1.0, force=p2 == FORCE_DISARM_MAGIC))
 
     def _cmd_set_mode(self, req: CommandRequest) -> int:
-        p1, p2 = req.param(1), req.param(2)
-        if not finite(p1, p2) or not int(p1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        """DO_SET_MODE: ArduPilot param2 = mode; PX4 param2 = main, param3 = sub mode."""
+        p1, p2, p3 = req.param(1), req.param(2), req.param(3)
+        if not finite(p1, p2, p3) or not all(0 <= p <= 255 for p in (p1, p2, p3)):
             return mavlink.MAV_RESULT_DENIED
-        return int(self.vehicle.set_mode(int(p2)))
+        return self._set_mode(self.persona.mode_from_do_set_mode(p1, p2, p3))
+
+    def _set_mode(self, wanted: int | Result) -> int:
+        if isinstance(wanted, Result):
+            return int(wanted)
+        return int(self.vehicle.set_mode(wanted))
 
     def _snapshot(self) -> VehicleSnapshot:
         return VehicleSnapshot(self.vehicle, self.config.home, self.time_s)
@@ -298,7 +376,7 @@ class SimServer:
         """ACK the request, then send the message it asked for (ArduPilot's order)."""
         accepted = CommandReply(mavlink.MAV_RESULT_ACCEPTED)
         self.commands.ack(req.command, accepted, req.src_system, req.src_component)
-        self.mav.send(BUILDERS[msg_id](self.mav, self._snapshot()))
+        self._send_telemetry(msg_id, self._snapshot())
         return ALREADY_ACKED
 
     def _cmd_request_message(self, req: CommandRequest) -> CommandReply | int:
@@ -306,6 +384,12 @@ class SimServer:
         if not finite(p1) or int(p1) not in BUILDERS:
             return mavlink.MAV_RESULT_UNSUPPORTED
         return self._ack_then_send(req, int(p1))
+
+    def _send_telemetry(self, msg_id: int, snap: VehicleSnapshot) -> None:
+        """Send one telemetry message, unless a fault froze it."""
+        if msg_id in KINEMATIC_MESSAGES and self._telemetry_frozen:
+            return
+        self.mav.send(BUILDERS[msg_id](self.mav, snap))
 
     def _cmd_autopilot_version(self, req: CommandRequest) -> CommandReply:
         return self._ack_then_send(req, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
@@ -336,7 +420,13 @@ class SimServer:
             return mavlink.MAV_RESULT_DENIED
         self.clock.request(int(n) * self.dt)
         self.run_due_ticks()
-        return CommandReply(mavlink.MAV_RESULT_ACCEPTED, round(self.time_s * 1000))
+        reply = CommandReply(mavlink.MAV_RESULT_ACCEPTED, round(self.time_s * 1000))
+        muted, self.vehicle_writer.muted = self.vehicle_writer.muted, False
+        try:  # the simulator's own control channel: a silenced vehicle can still be stepped
+            self.commands.ack(req.command, reply, req.src_system, req.src_component)
+        finally:
+            self.vehicle_writer.muted = muted
+        return ALREADY_ACKED
 
     # --- message handling ---------------------------------------------------------------
 
@@ -357,14 +447,14 @@ class SimServer:
     def _for_vehicle(self, msg: mavlink.MAVLink_message) -> bool:
         ts = getattr(msg, "target_system", 0)
         tc = getattr(msg, "target_component", 0)
-        if ts in (0, VEHICLE_SYSID) and tc in (0, VEHICLE_COMPID):
+        if ts in (0, self.sysid) and tc in (0, VEHICLE_COMPID):
             return True
         self.events.count("not_for_vehicle")
         return False
 
     def handle_message(self, msg: mavlink.MAVLink_message) -> None:
         kind = msg.get_type()
-        if msg.get_srcSystem() in (VEHICLE_SYSID, TARGET_SYSID) and kind == "HEARTBEAT":
+        if msg.get_srcSystem() in (self.sysid, TARGET_SYSID) and kind == "HEARTBEAT":
             self.events.note("sysid_clash", f"a heartbeat from sysid {msg.get_srcSystem()}")
             return
         if kind == "HEARTBEAT":
@@ -385,16 +475,17 @@ class SimServer:
             if self._for_vehicle(msg):
                 self._request_data_stream(msg)
         elif kind == "SET_MODE":
-            if msg.target_system in (0, VEHICLE_SYSID):
-                result = self.vehicle.set_mode(msg.custom_mode)
+            if msg.target_system in (0, self.sysid):
+                wanted = self.persona.mode_from_set_mode(msg.base_mode, msg.custom_mode)
                 self.commands.ack(
-                    mavlink.MAVLINK_MSG_ID_SET_MODE,
-                    CommandReply(int(result)),
+                    self.persona.set_mode_ack_command,
+                    CommandReply(self._set_mode(wanted)),
                     msg.get_srcSystem(),
                     msg.get_srcComponent(),
                 )
         else:
             self.events.count("ignored_messages")
+        self._log_mode_changes()
 
     def _request_data_stream(self, msg: mavlink.MAVLink_message) -> None:
         groups = DATA_STREAM_GROUPS.get(msg.req_stream_id, ())
@@ -404,6 +495,46 @@ class SimServer:
 
     # --- ticks --------------------------------------------------------------------------
 
+    @property
+    def _telemetry_frozen(self) -> bool:
+        return Faults.due(self.faults.freeze_telemetry_after_s, self.time_s)
+
+    def _apply_faults(self) -> None:
+        """Make the faults due at the present simulated time take effect (once each)."""
+        f, now = self.faults, self.time_s
+
+        def fire(what: str) -> None:
+            self.fault_log.append((now, what))
+            self.events.note("fault_injected", f"{what} at {now:.2f} s")
+
+        if Faults.due(f.drop_target_after_s, now) and not self.target_writer.muted:
+            self.target_writer.muted = True
+            fire("target dropped")
+        if Faults.due(f.silence_after_s, now) and not self.vehicle_writer.muted:
+            self.vehicle_writer.muted = True
+            fire("vehicle silenced")
+        if Faults.due(f.freeze_telemetry_after_s, now) and not any(
+            w == "telemetry frozen" for _, w in self.fault_log
+        ):
+            fire("telemetry frozen")
+        if Faults.due(f.mode_change_after_s, now) and not any(
+            w.startswith("pilot") for _, w in self.fault_log
+        ):
+            assert f.mode_change_to is not None
+            self.vehicle.enter_mode(f.mode_change_to, "pilot")
+            fire(f"pilot switched to {self.persona.mode_name(f.mode_change_to)}")
+            self._log_mode_changes()
+
+    def _log_mode_changes(self) -> None:
+        changes = self.vehicle.mode_changes
+        for t, mode, reason in changes[self._logged_mode_changes :]:
+            name = self.persona.mode_name(mode)
+            if reason == "command":
+                self.events.logger.info("mode %s at %.2f s", name, t)
+            else:  # the autopilot's or a pilot's own decision: counted, and a warning
+                self.events.note(f"mode_{reason.replace(' ', '_')}", f"{name} at {t:.2f} s")
+        self._logged_mode_changes = len(changes)
+
     def tick(self) -> None:
         """One physics tick: move, then send whatever is due at the new time."""
         v = self.vehicle
@@ -411,6 +542,8 @@ class SimServer:
         self.ticks += 1
         now = self.time_s
         v.time_s = now
+        self._apply_faults()
+        self._log_mode_changes()
         if not self.target.started and v.airborne_time_s is not None:
             self.target.start(now, v.state)
         self.target.advance(now, v.state)
@@ -419,7 +552,7 @@ class SimServer:
             self.send_heartbeats()
         snap = self._snapshot()
         for msg_id in self.streams.due(self.ticks, hz):
-            self.mav.send(BUILDERS[msg_id](self.mav, snap))
+            self._send_telemetry(msg_id, snap)
         if rate_due(self.ticks, self.params.get("TGT_RATE"), hz):
             self.send_target()
 
@@ -478,7 +611,7 @@ class SimServer:
         local = self.link.push_local
         listen = self.link.listen_local
         return (
-            f"mavtrack sim: vehicle {VEHICLE_SYSID}/{VEHICLE_COMPID} + target "
+            f"mavtrack sim: {self.persona.name} vehicle {self.sysid}/{VEHICLE_COMPID} + target "
             f"{TARGET_SYSID}/{TARGET_COMPID} ({t.name}, {t.motion.name}, seed {self.target.seed}); "
             f"pushing to {push}"
             + (f" from {local[0]}:{local[1]}" if local else "")
@@ -536,7 +669,14 @@ class SimServer:
             messages_out=self.mav.total_packets_sent + self.target_mav.total_packets_sent,
             events=events,
             vehicle={
-                "mode": v.mode.name,
+                "autopilot": self.persona.name,
+                "sysid": self.sysid,
+                "mode": v.mode_name,
+                "mode_changes": [
+                    {"t_s": round(t, 6), "mode": self.persona.mode_name(m), "reason": r}
+                    for t, m, r in v.mode_changes
+                ],
+                "faults": [{"t_s": round(t, 6), "what": w} for t, w in self.fault_log],
                 "armed": v.armed,
                 "landed_state": v.landed_state.name,
                 "north_m": round(n, 3),

@@ -15,6 +15,10 @@ limits (time-optimal tracking)::
 so |accel| <= 2 m/s^2, v <= 20 m/s and |yaw rate| <= 3 rad/s, as in Eq. 1. Altitude is
 not part of Eq. 1: the vehicle climbs at WPNAV_SPEED_UP to the takeoff altitude, holds it,
 and descends at WPNAV_SPEED_DN / LAND_SPEED when landing.
+
+Which modes exist, what each does and what the autopilot does by itself come from its
+:class:`~sim.mavlink.persona.Persona` (ArduPilot Copter or PX4); the model flies the
+mode's :class:`~sim.mavlink.persona.Behaviour`.
 """
 
 from __future__ import annotations
@@ -26,7 +30,9 @@ from enum import IntEnum
 import numpy as np
 
 from sim.dynamics import HEADING, SPEED, UAV_LIMITS, Limits, X, Y, kinematics_step, wrap_angle
-from sim.mavlink.protocol.modes import ARMABLE_MODES, GUIDED_MODES, SUPPORTED_MODES, CopterMode
+from sim.mavlink.persona import ARDUPILOT, Behaviour, Persona, Result
+
+__all__ = ["LandedState", "Result", "Vehicle", "VehicleParams", "VelocityTarget"]
 
 GRAVITY_M_S2 = 9.80665
 FORCE_DISARM_MAGIC = 21196.0
@@ -40,16 +46,6 @@ class LandedState(IntEnum):
     IN_AIR = 2
     TAKEOFF = 3
     LANDING = 4
-
-
-class Result(IntEnum):
-    """Outcome of a vehicle action, with the MAV_RESULT number it is ACKed with."""
-
-    ACCEPTED = 0
-    TEMPORARILY_REJECTED = 1
-    DENIED = 2
-    UNSUPPORTED = 3
-    FAILED = 4
 
 
 @dataclass
@@ -70,6 +66,12 @@ class VehicleParams:
     """Below this altitude the descent slows to LAND_SPEED."""
     rtl_speed_m_s: float = 10.0
     """RTL_SPEED, horizontal speed home."""
+    offboard_loss_s: float = 1.0
+    """PX4 COM_OF_LOSS_T: offboard loss after this long without a setpoint."""
+    offboard_loss_action: float = 5.0
+    """PX4 COM_OBL_RC_ACT: the mode offboard loss switches to (persona table)."""
+    takeoff_alt_m: float = 2.5
+    """PX4 MIS_TAKEOFF_ALT: default and minimum takeoff altitude above home."""
 
 
 @dataclass(frozen=True)
@@ -85,14 +87,16 @@ class VelocityTarget:
 
 
 class Vehicle:
-    """One copter: arming, modes, takeoff/land, GUIDED velocity control, Eq. 1 motion."""
+    """One copter: arming, modes, takeoff/land, offboard velocity control, Eq. 1 motion."""
 
     def __init__(
         self,
         start: np.ndarray,
         params: VehicleParams | None = None,
+        persona: Persona = ARDUPILOT,
     ) -> None:
-        self.params = params or VehicleParams()
+        self.persona = persona
+        self.params = params or VehicleParams(**persona.vehicle_defaults)
         self.state = np.array(start, dtype=np.float64).reshape(4)
         self.state[SPEED] = 0.0
         self.alt_m = 0.0
@@ -100,21 +104,44 @@ class Vehicle:
         self.climb_m_s = 0.0
         self.takeoff_alt_m = 0.0
         self.armed = False
-        self.mode = CopterMode.STABILIZE
+        self.arming_refused = False
+        """Fault injection: every arm request is refused (pre-arm checks failing)."""
+        self.mode = persona.mode(persona.boot_mode)
         self.landed_state = LandedState.ON_GROUND
         self.target: VelocityTarget | None = None
         self.target_time_s = -math.inf
+        self.last_setpoint_s = -math.inf
+        """Vehicle time of the last valid setpoint, in any mode (PX4's offboard signal)."""
         self.last_turn_rate = 0.0
         self.last_accel = 0.0
         self.time_s = 0.0
         self.airborne_time_s: float | None = None
         """Simulated time at which the last takeoff reached its altitude."""
+        self.mode_changes: list[tuple[float, int, str]] = []
+        """(time_s, custom_mode, reason) of every mode change; reason "command" or what
+        the autopilot or a pilot did ("offboard loss", "takeoff done", "pilot", ...)."""
 
     # --- state --------------------------------------------------------------------------
 
     @property
+    def behaviour(self) -> Behaviour:
+        return self.persona.behaviour(self.mode)
+
+    @property
+    def mode_name(self) -> str:
+        return self.persona.mode_name(self.mode)
+
+    @property
     def flying(self) -> bool:
         return self.landed_state != LandedState.ON_GROUND
+
+    @property
+    def climbing(self) -> bool:
+        return self.landed_state == LandedState.TAKEOFF
+
+    def setpoint_fresh(self, max_age_s: float) -> bool:
+        """Whether a setpoint arrived less than ``max_age_s`` ago (vehicle time)."""
+        return self.time_s - self.last_setpoint_s < max_age_s - 1e-9
 
     @property
     def heading_rad(self) -> float:
@@ -142,59 +169,78 @@ class Vehicle:
     # --- actions ------------------------------------------------------------------------
 
     def arm(self, arm: bool, force: bool = False) -> Result:
-        """Arm or disarm. Arming needs an armable mode; disarming in flight needs ``force``."""
+        """Arm or disarm. Arming follows the persona's rules; disarming in flight needs
+        ``force``. Refusals are the persona's (ArduPilot FAILED, PX4 TEMPORARILY_REJECTED)."""
         if arm:
             if self.armed:
                 return Result.ACCEPTED
-            if self.mode not in ARMABLE_MODES:
-                return Result.FAILED
-            self.armed = True
-            return Result.ACCEPTED
+            if self.arming_refused:
+                return self.persona.refusal
+            result = self.persona.may_arm(self)
+            if result is Result.ACCEPTED:
+                self.armed = True
+            return result
         if not self.armed:
             return Result.ACCEPTED
         if self.flying and not force:
-            return Result.FAILED
+            return self.persona.refusal
         self.armed = False
         if self.flying:  # forced: the motors stop and it drops to the ground
             self._touch_down()
         return Result.ACCEPTED
 
     def set_mode(self, mode: int) -> Result:
-        """Switch flight mode; unknown or unsupported modes fail, as in ArduPilot."""
-        try:
-            new = CopterMode(int(mode))
-        except ValueError:
-            return Result.FAILED
-        if new not in SUPPORTED_MODES:
-            return Result.FAILED
-        if new != self.mode:
-            self.target = None
-            self.target_time_s = -math.inf
-        self.mode = new
-        if new == CopterMode.LAND and self.flying:
-            self.landed_state = LandedState.LANDING
-        return Result.ACCEPTED
+        """A commanded mode switch, by ``custom_mode``; the persona's rules apply."""
+        new = self.persona.mode(mode)
+        if new is None:
+            return self.persona.unknown_mode()
+        result = self.persona.may_enter(self, new)
+        if result is Result.ACCEPTED:
+            self.enter_mode(new, "command")
+        return result
 
-    def takeoff(self, alt_m: float) -> Result:
-        """NAV_TAKEOFF to ``alt_m`` above home: needs GUIDED, armed and on the ground."""
-        if not (math.isfinite(alt_m) and 0.0 < alt_m <= 10_000.0):
-            return Result.DENIED
-        if self.mode not in GUIDED_MODES or not self.armed or self.flying:
-            return Result.FAILED
-        self.takeoff_alt_m = float(alt_m)
+    def enter_mode(self, mode: int, reason: str) -> None:
+        """Switch to ``mode`` without checks (the autopilot's own switches, a pilot's)."""
+        new = self.persona.mode(mode)
+        if new is None:
+            raise ValueError(f"{self.persona.name} mode {mode} is not simulated")
+        if new != self.mode:
+            if not self.persona.keeps_setpoints:
+                self.target = None
+                self.target_time_s = -math.inf
+            self.mode_changes.append((self.time_s, int(new), reason))
+        self.mode = new
+        b = self.behaviour
+        if b is Behaviour.LAND and self.flying:
+            self.landed_state = LandedState.LANDING
+        elif self.landed_state == LandedState.LANDING:
+            self.landed_state = LandedState.IN_AIR  # a landing ends where it is, hovering
+
+    def takeoff(self, alt_m: float, home_alt_m: float = 0.0) -> Result:
+        """MAV_CMD_NAV_TAKEOFF with param7 = ``alt_m``: above home for ArduPilot (needs
+        GUIDED, armed, on the ground), AMSL for PX4 (``home_alt_m`` is home's AMSL)."""
+        return self.persona.takeoff(self, alt_m, home_alt_m)
+
+    def start_climb(self, alt_m: float) -> None:
+        """Climb at the takeoff rate to ``alt_m`` above home (never down)."""
+        self.takeoff_alt_m = max(float(alt_m), self.alt_m)
         self.landed_state = LandedState.TAKEOFF
-        return Result.ACCEPTED
 
     def land(self) -> Result:
-        return self.set_mode(CopterMode.LAND)
+        return self.set_mode(self.persona.modes.land)
 
     def set_velocity_target(self, target: VelocityTarget) -> bool:
-        """Fly ``target`` (GUIDED only, in the air); False if it was ignored."""
-        if self.mode not in GUIDED_MODES or not self.flying:
-            return False
-        self.target = target
-        self.target_time_s = self.time_s
-        return True
+        """A valid setpoint arrived; True if it is flown (offboard mode, in the air).
+
+        PX4 keeps it in any mode, so that it is flown from the switch to OFFBOARD on;
+        ArduPilot drops it outside GUIDED.
+        """
+        self.last_setpoint_s = self.time_s
+        flown = self.behaviour is Behaviour.OFFBOARD and self.flying
+        if flown or self.persona.keeps_setpoints:
+            self.target = target
+            self.target_time_s = self.time_s
+        return flown
 
     def brake(self) -> None:
         """Drop the setpoint: decelerate to a stop and hold heading (unknown frame, timeout)."""
@@ -206,16 +252,17 @@ class Vehicle:
     def _references(self) -> tuple[float | None, float | None, float]:
         """(heading_ref, turn_rate_ref, speed_ref) for this tick; one of the first two set."""
         lim = self.params.limits
-        if self.mode == CopterMode.RTL:
+        b = self.behaviour
+        if b is Behaviour.RTL:
             d = math.hypot(self.state[X], self.state[Y])
             if d < 0.5 and self.speed_m_s < 0.1:
-                self.set_mode(CopterMode.LAND)
+                self.enter_mode(self.persona.modes.land, "rtl home")
                 return None, 0.0, 0.0
             home_bearing = math.atan2(-self.state[X], -self.state[Y])
             stop_speed = math.sqrt(2.0 * lim.accel_max * max(d - 0.5, 0.0))
             return home_bearing, None, min(self.params.rtl_speed_m_s, stop_speed)
         fresh = (self.time_s - self.target_time_s) <= self.params.guid_timeout_s
-        if self.mode not in GUIDED_MODES or self.target is None or not fresh:
+        if b is not Behaviour.OFFBOARD or self.target is None or not fresh:
             return None, 0.0, 0.0
         t = self.target
         if t.yaw_rad is not None:
@@ -255,6 +302,7 @@ class Vehicle:
         self.last_turn_rate, self.last_accel = omega, n
         self._vertical(dt)
         self.time_s += dt
+        self.persona.on_tick(self)
 
     def _vertical(self, dt: float) -> None:
         p = self.params
@@ -272,7 +320,9 @@ class Vehicle:
             self.alt_m = max(self.alt_m - rate * dt, 0.0)
             if self.alt_m <= 0.0:
                 self._touch_down()
-                self.armed = False  # ArduPilot disarms after landing in LAND
+                self.armed = False  # both disarm after landing in LAND
+                if self.persona.mode_after_landing is not None:
+                    self.enter_mode(self.persona.mode_after_landing, "landed")
         else:
             self.climb_m_s = 0.0
 

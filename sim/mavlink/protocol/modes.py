@@ -70,6 +70,24 @@ def px4_split(custom_mode: int) -> tuple[int, int]:
     return (int(custom_mode) >> 16) & 0xFF, (int(custom_mode) >> 24) & 0xFF
 
 
+class Px4Mode(IntEnum):
+    """PX4 ``custom_mode`` values of the modes, named as QGroundControl shows them (``.``
+    written ``_``; HOLD is AUTO.LOITER)."""
+
+    MANUAL = px4_custom_mode(Px4MainMode.MANUAL)
+    ALTCTL = px4_custom_mode(Px4MainMode.ALTCTL)
+    POSCTL = px4_custom_mode(Px4MainMode.POSCTL)
+    ACRO = px4_custom_mode(Px4MainMode.ACRO)
+    OFFBOARD = px4_custom_mode(Px4MainMode.OFFBOARD)
+    STABILIZED = px4_custom_mode(Px4MainMode.STABILIZED)
+    AUTO_READY = px4_custom_mode(Px4MainMode.AUTO, Px4AutoMode.READY)
+    AUTO_TAKEOFF = px4_custom_mode(Px4MainMode.AUTO, Px4AutoMode.TAKEOFF)
+    HOLD = px4_custom_mode(Px4MainMode.AUTO, Px4AutoMode.LOITER)
+    MISSION = px4_custom_mode(Px4MainMode.AUTO, Px4AutoMode.MISSION)
+    RTL = px4_custom_mode(Px4MainMode.AUTO, Px4AutoMode.RTL)
+    LAND = px4_custom_mode(Px4MainMode.AUTO, Px4AutoMode.LAND)
+
+
 PX4_MODE_NAMES: dict[int, str] = {
     px4_custom_mode(Px4MainMode.MANUAL): "MANUAL",
     px4_custom_mode(Px4MainMode.ALTCTL): "ALTCTL",
@@ -109,13 +127,46 @@ BASE_MODE_ALWAYS = (
 
 
 def base_mode(guided: bool, armed: bool) -> int:
-    """HEARTBEAT ``base_mode``: GUIDED_ENABLED in guided/offboard modes, SAFETY_ARMED when
-    armed (ArduPilot's flags; PX4 reports the same bits)."""
+    """ArduPilot Copter's HEARTBEAT ``base_mode``: GUIDED_ENABLED in guided modes,
+    SAFETY_ARMED when armed (PX4's flags differ: :func:`px4_base_mode`)."""
     flags = BASE_MODE_ALWAYS
     if guided:
         flags |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
     if armed:
         flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    return flags
+
+
+PX4_MANUAL_FLAGS = (
+    mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+)
+PX4_AUTO_FLAGS = (
+    mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+    | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+    | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+)
+
+
+def px4_base_mode(custom_mode: int, armed: bool) -> int:
+    """HEARTBEAT ``base_mode`` as PX4 reports it for a multicopter
+    (``get_mavlink_navigation_mode`` in PX4's mavlink module).
+
+    CUSTOM_MODE_ENABLED always, SAFETY_ARMED when armed, and by main mode: MANUAL,
+    STABILIZED and ALTCTL add MANUAL_INPUT | STABILIZE; POSCTL adds GUIDED too; ACRO adds
+    MANUAL_INPUT only; every AUTO mode and OFFBOARD add AUTO | STABILIZE | GUIDED.
+    """
+    flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if armed:
+        flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    main, _ = px4_split(custom_mode)
+    if main in (Px4MainMode.MANUAL, Px4MainMode.STABILIZED, Px4MainMode.ALTCTL):
+        flags |= PX4_MANUAL_FLAGS
+    elif main == Px4MainMode.POSCTL:
+        flags |= PX4_MANUAL_FLAGS | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+    elif main == Px4MainMode.ACRO:
+        flags |= mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    elif main in (Px4MainMode.AUTO, Px4MainMode.OFFBOARD):
+        flags |= PX4_AUTO_FLAGS
     return flags
 
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from sim.mavlink.protocol.dialect import MAVLink, mavlink
 from sim.mavlink.protocol.ids import AUTOPILOT_COMPID, DEFAULT_TARGET_SYSID, DEFAULT_VEHICLE_SYSID
-from sim.mavlink.protocol.modes import GUIDED_MODES, base_mode
 from sim.mavlink.vehicle import Vehicle
 
 VEHICLE_SYSID = DEFAULT_VEHICLE_SYSID
+"""The default vehicle system id (``--sysid`` changes it)."""
 VEHICLE_COMPID = AUTOPILOT_COMPID
 TARGET_SYSID = DEFAULT_TARGET_SYSID
 TARGET_COMPID = mavlink.MAV_COMP_ID_USER1
@@ -20,15 +20,8 @@ HEARTBEAT_PERIOD_S = 1.0
 
 
 def vehicle_heartbeat(mav: MAVLink, vehicle: Vehicle) -> mavlink.MAVLink_heartbeat_message:
-    """ArduPilot Copter's heartbeat: QUADROTOR, ARDUPILOTMEGA, mode number, flags, status."""
-    status = mavlink.MAV_STATE_ACTIVE if vehicle.flying else mavlink.MAV_STATE_STANDBY
-    return mav.heartbeat_encode(
-        mavlink.MAV_TYPE_QUADROTOR,
-        mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
-        base_mode(vehicle.mode in GUIDED_MODES, vehicle.armed),
-        int(vehicle.mode),
-        status,
-    )
+    """The autopilot's heartbeat as its persona reports it (ArduPilot Copter or PX4)."""
+    return mav.heartbeat_encode(*vehicle.persona.heartbeat_fields(vehicle))
 
 
 def target_heartbeat(mav: MAVLink) -> mavlink.MAVLink_heartbeat_message:

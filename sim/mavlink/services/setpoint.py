@@ -2,7 +2,9 @@
 
 Every velocity-control mask of :mod:`sim.mavlink.protocol.setpoint` is accepted (FORCE_SET
 or not) in the local and body frames. Any other frame brakes the vehicle, as ArduPilot
-does. A setpoint with a NaN or infinite field in use is rejected, not flown.
+does. A setpoint with a NaN or infinite field in use is rejected, not flown. Valid
+setpoints are flown only in the offboard mode (GUIDED / OFFBOARD); PX4 also keeps them
+outside it, as its offboard signal.
 """
 
 from __future__ import annotations
@@ -12,8 +14,8 @@ import math
 
 from sim.dynamics import Limits, wrap_angle
 from sim.mavlink.events import EventLog
+from sim.mavlink.persona import Behaviour
 from sim.mavlink.protocol.dialect import mavlink
-from sim.mavlink.protocol.modes import GUIDED_MODES
 from sim.mavlink.protocol.setpoint import (
     BODY_FRAMES,
     IGNORE_VZ,
@@ -88,7 +90,7 @@ class SetpointService:
             target, clipped = to_velocity_target(msg, v.heading_rad, v.params.limits)
         except SetpointError as err:
             self.events.note(err.kind, err.detail)
-            if err.kind == "setpoint_unknown_frame" and v.mode in GUIDED_MODES:
+            if err.kind == "setpoint_unknown_frame" and v.behaviour is Behaviour.OFFBOARD:
                 v.brake()  # ArduPilot stops the vehicle on a frame it does not know
             return False
         for what in clipped:
@@ -96,7 +98,7 @@ class SetpointService:
         if not v.set_velocity_target(target):
             self.events.note(
                 "setpoint_ignored",
-                f"mode {v.mode.name}, {'flying' if v.flying else 'on the ground'}",
+                f"mode {v.mode_name}, {'flying' if v.flying else 'on the ground'}",
                 logging.INFO,
             )
             return False

@@ -65,6 +65,16 @@ DATA_STREAM_GROUPS: dict[int, tuple[str, ...]] = {
 
 MAX_RATE_HZ = 50.0
 
+KINEMATIC_MESSAGES = frozenset(
+    {
+        mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        mavlink.MAVLINK_MSG_ID_ATTITUDE,
+        mavlink.MAVLINK_MSG_ID_VFR_HUD,
+    }
+)
+"""Position, attitude and velocity telemetry (what ``--freeze-telemetry-after`` stops)."""
+
 
 @dataclass
 class VehicleSnapshot:
@@ -156,7 +166,7 @@ def build_extended_sys_state(mav: MAVLink, s: VehicleSnapshot) -> mavlink.MAVLin
 
 
 def build_autopilot_version(mav: MAVLink, s: VehicleSnapshot) -> mavlink.MAVLink_message:
-    version = (4 << 24) | (5 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
+    version = s.vehicle.persona.firmware_version
     return mav.autopilot_version_encode(
         AUTOPILOT_CAPABILITIES, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0x6D76747261636B
     )
