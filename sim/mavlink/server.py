@@ -74,6 +74,9 @@ MAX_INTERVAL_US = 60_000_000
 """Longest SET_MESSAGE_INTERVAL accepted (60 s; MESSAGE_INTERVAL carries an int32)."""
 
 PARAM_MESSAGES = frozenset({"PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"})
+ROUTINE_MODE_CHANGES = frozenset({"command", "takeoff done", "landed", "rtl home"})
+"""Mode changes that are logged but not counted as anomalies (offboard loss and a pilot
+taking over are)."""
 MAX_SYSID = 250
 """Highest vehicle system id accepted (MAVLink's 251-255 are GCS and tool ids by custom)."""
 
@@ -454,8 +457,14 @@ class SimServer:
 
     def handle_message(self, msg: mavlink.MAVLink_message) -> None:
         kind = msg.get_type()
-        if msg.get_srcSystem() in (self.sysid, TARGET_SYSID) and kind == "HEARTBEAT":
-            self.events.note("sysid_clash", f"a heartbeat from sysid {msg.get_srcSystem()}")
+        # A companion computer shares the vehicle's sysid with its own compid (191): only
+        # a heartbeat claiming the vehicle's or the target's own (sysid, compid) clashes.
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "HEARTBEAT" and src in (
+            (self.sysid, VEHICLE_COMPID),
+            (TARGET_SYSID, TARGET_COMPID),
+        ):
+            self.events.note("sysid_clash", f"a heartbeat from {src[0]}/{src[1]}")
             return
         if kind == "HEARTBEAT":
             self.events.count("gcs_heartbeats")
@@ -529,9 +538,9 @@ class SimServer:
         changes = self.vehicle.mode_changes
         for t, mode, reason in changes[self._logged_mode_changes :]:
             name = self.persona.mode_name(mode)
-            if reason == "command":
-                self.events.logger.info("mode %s at %.2f s", name, t)
-            else:  # the autopilot's or a pilot's own decision: counted, and a warning
+            if reason in ROUTINE_MODE_CHANGES:
+                self.events.logger.info("mode %s at %.2f s (%s)", name, t, reason)
+            else:  # a failsafe or a pilot: counted, and a warning
                 self.events.note(f"mode_{reason.replace(' ', '_')}", f"{name} at {t:.2f} s")
         self._logged_mode_changes = len(changes)
 
@@ -611,9 +620,9 @@ class SimServer:
         local = self.link.push_local
         listen = self.link.listen_local
         return (
-            f"mavtrack sim: {self.persona.name} vehicle {self.sysid}/{VEHICLE_COMPID} + target "
+            f"mavtrack sim: vehicle {self.sysid}/{VEHICLE_COMPID} + target "
             f"{TARGET_SYSID}/{TARGET_COMPID} ({t.name}, {t.motion.name}, seed {self.target.seed}); "
-            f"pushing to {push}"
+            f"{self.persona.name} persona; pushing to {push}"
             + (f" from {local[0]}:{local[1]}" if local else "")
             + (f"; listening on {listen[0]}:{listen[1]}" if listen else "")
             + f"; {self.config.physics_hz:g} Hz physics, {self.clock.describe()}; "

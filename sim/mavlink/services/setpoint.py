@@ -58,7 +58,7 @@ def to_velocity_target(
     vx, vy = float(msg.vx), float(msg.vy)
     clipped = []
     speed = math.hypot(vx, vy)
-    if speed > limits.speed_max:
+    if speed > limits.speed_max * (1.0 + 1e-5):  # not for float32 rounding of vx, vy
         clipped.append(f"speed {speed:g} m/s > {limits.speed_max:g}")
         vx, vy = vx * limits.speed_max / speed, vy * limits.speed_max / speed
     yaw = float(msg.yaw) if use_yaw else None
