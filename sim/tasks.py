@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from sim.dynamics import TARGET_LIMITS, UAV_LIMITS, Limits, make_state
+from sim.seeds import EVAL_SEED_START
 from sim.targets import MotionModel, PaperRandom, make_motion
 
 
@@ -44,8 +45,9 @@ class Task:
     uav: BodyStart
     target: BodyStart
     motion: MotionModel
-    seed: int = 0
-    """Default base seed for evaluation episodes of this task."""
+    seed: int = EVAL_SEED_START
+    """Default first seed of evaluation episodes (``sim/seeds.py``: >= 10^9, a range that
+    training never draws)."""
     uav_limits: Limits = UAV_LIMITS
     target_limits: Limits = TARGET_LIMITS
     description: str = ""
@@ -92,25 +94,27 @@ _TRAIN_UAV = BodyStart(0.0, -100.0, 0.0, 4.0)
 _TRAIN_TARGET = BodyStart(100.0, 100.0, 0.0, 3.0)
 
 
+TRAIN_TURN_SIGMAS: tuple[float, ...] = (1.5, 2.0, 2.5, 3.75, 8.0)
+"""Turn-rate sigma (rad/s) of the meta-training modes train-1 ... train-5."""
+
+
 def _builtin_tasks() -> dict[str, Task]:
     tasks: list[Task] = []
-    # §4.2 meta-training: five target motion modes around n ~ N(0.06, 0.1), omega ~ N(0, 3).
-    train_modes = [
-        (PaperRandom(0.06, 0.1, 0.0, 3.0), "the §4.2 training distribution itself"),
-        (PaperRandom(0.06, 0.1, 0.2, 3.0), "right-biased turns, omega ~ N(0.2, 3)"),
-        (PaperRandom(0.06, 0.1, -0.2, 3.0), "left-biased turns, omega ~ N(-0.2, 3)"),
-        (PaperRandom(0.06, 0.2, 0.0, 5.0), "erratic: n ~ N(0.06, 0.2), omega ~ N(0, 5)"),
-        (PaperRandom(0.0, 0.1, 0.0, 1.0), "smooth: n ~ N(0, 0.1), omega ~ N(0, 1)"),
-    ]
-    for i, (motion, what) in enumerate(train_modes, start=1):
+    # §4.2 meta-training: "the acceleration of target obeys N(0.06, 0.1) with the value
+    # range [-0.25, 0.25], and the angular velocity ... [-3, 3] N(0, 3). Based on this, we
+    # generate five different target motion modes." Every mode keeps that law's form and
+    # the §4.2 starts, with the turn sigma spread around 3 rad/s. Sigma = 3 itself is left
+    # out: after clipping it is Task 1's motion (docs/tasks.md, sim/motion_stats.py).
+    for i, sigma in enumerate(TRAIN_TURN_SIGMAS, start=1):
         tasks.append(
             Task(
                 f"train-{i}",
                 _TRAIN_UAV,
                 _TRAIN_TARGET,
-                motion,
-                seed=100 + i,
-                description=f"Meta-training mode {i} (§4.2): {what}",
+                PaperRandom(0.06, 0.1, 0.0, sigma),
+                seed=EVAL_SEED_START,
+                description=f"Meta-training mode {i} (§4.2 law): n ~ N(0.06, 0.1), "
+                f"omega ~ N(0, {sigma:g})",
             )
         )
     # §4.2 test tasks, exactly as printed. Initial headings are not given: both face north.
@@ -120,7 +124,7 @@ def _builtin_tasks() -> dict[str, Task]:
             BodyStart(0.0, -300.0, 0.0, 4.0),
             BodyStart(1000.0, 800.0, 0.0, 3.0),
             PaperRandom(0.06, 0.1, 0.2, 3.0),
-            seed=1,
+            seed=EVAL_SEED_START,
             description="§4.2 Task 1",
         ),
         Task(
@@ -128,7 +132,7 @@ def _builtin_tasks() -> dict[str, Task]:
             BodyStart(500.0, 1300.0, 0.0, 4.0),
             BodyStart(1000.0, 1000.0, 0.0, 3.0),
             PaperRandom(0.06, 0.2, 0.2, 5.0),
-            seed=2,
+            seed=EVAL_SEED_START,
             description="§4.2 Task 2",
         ),
         Task(
@@ -136,7 +140,7 @@ def _builtin_tasks() -> dict[str, Task]:
             BodyStart(-800.0, 1300.0, 0.0, 4.0),
             BodyStart(1000.0, 1000.0, 0.0, 3.0),
             PaperRandom(0.06, 0.2, 0.2, 5.0),
-            seed=3,
+            seed=EVAL_SEED_START,
             description="§4.2 Task 3",
         ),
     ]
@@ -167,14 +171,14 @@ def _builtin_tasks() -> dict[str, Task]:
             "turns away and speeds up to 12 m/s when the UAV is within 150 m",
         ),
     ]
-    for i, (name, motion, what) in enumerate(held_out, start=1):
+    for name, motion, what in held_out:
         tasks.append(
             Task(
                 name,
                 uav,
                 tgt,
                 motion,
-                seed=200 + i,
+                seed=EVAL_SEED_START,
                 target_limits=fast,
                 description=f"Held-out: {what}",
             )
@@ -185,6 +189,9 @@ def _builtin_tasks() -> dict[str, Task]:
 BUILTIN_TASKS: dict[str, Task] = _builtin_tasks()
 TRAIN_TASKS: tuple[str, ...] = tuple(f"train-{i}" for i in range(1, 6))
 PAPER_TEST_TASKS: tuple[str, ...] = ("task1", "task2", "task3")
+HELD_OUT_TASKS: tuple[str, ...] = ("cv", "circle", "weave", "stop-and-go", "evasive")
+TEST_TASKS: tuple[str, ...] = PAPER_TEST_TASKS + HELD_OUT_TASKS
+"""Tasks whose motion no training mode may have (tests/test_tasks.py enforces it)."""
 
 
 def get_task(name: str) -> Task:
@@ -284,7 +291,7 @@ def task_from_dict(data: dict[str, Any], source: str = "<task>") -> Task:
     name = data.get("name", Path(source).stem)
     if not isinstance(name, str) or not name:
         raise TaskFileError(f"{source}: field 'name' must be a non-empty string, got {name!r}")
-    seed = data.get("seed", 0)
+    seed = data.get("seed", EVAL_SEED_START)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise TaskFileError(f"{source}: field 'seed' must be a non-negative integer, got {seed!r}")
     description = data.get("description", "")
@@ -339,8 +346,11 @@ def resolve_task(spec: str | Task) -> Task:
 
 __all__ = [
     "BUILTIN_TASKS",
+    "HELD_OUT_TASKS",
     "PAPER_TEST_TASKS",
+    "TEST_TASKS",
     "TRAIN_TASKS",
+    "TRAIN_TURN_SIGMAS",
     "BodyStart",
     "Task",
     "TaskFileError",

@@ -59,7 +59,7 @@ def test_eval_json_prints_the_metrics(capsys):
             "--episodes",
             "3",
             "--seed",
-            "0",
+            "1000000000",
             "--json",
         ]
     )
@@ -74,7 +74,7 @@ def test_eval_json_prints_the_metrics(capsys):
         "capture_step",
     ):
         assert isinstance(out[key], float), key
-    direct = evaluate(PursuitPolicy(), "task1", 3, 0).summary
+    direct = evaluate(PursuitPolicy(), "task1", 3, 10**9).summary
     assert out["mean_return"] == pytest.approx(direct["mean_return"])
 
 
@@ -103,7 +103,7 @@ def test_eval_records_a_real_rrd(tmp_path):
                 "--episodes",
                 "2",
                 "--seed",
-                "0",
+                "1000000000",
                 "--json",
                 "--record",
                 str(path),

@@ -1,16 +1,34 @@
 """Built-in tasks, target motion models and TOML task files."""
 
+import dataclasses
 import math
 import textwrap
 
 import numpy as np
 import pytest
 
+from mavtrack.learn.train import episode_seeds
 from sim.dynamics import TARGET_LIMITS, kinematics_step
-from sim.targets import MOTION_MODELS, make_motion
+from sim.motion_stats import (
+    SAME_MOTION_TOL,
+    closed_form_persistence,
+    motion_distance,
+    motion_signature,
+    paper_turn_persistence,
+    same_motion,
+)
+from sim.seeds import (
+    EVAL_SEED_START,
+    TRAIN_SEED_END,
+    SeedRangeError,
+    check_eval_seeds,
+    is_eval_seed,
+)
+from sim.targets import MOTION_MODELS, PaperRandom, make_motion
 from sim.tasks import (
     BUILTIN_TASKS,
     PAPER_TEST_TASKS,
+    TEST_TASKS,
     TRAIN_TASKS,
     TaskFileError,
     get_task,
@@ -59,12 +77,158 @@ def test_paper_tasks_exactly_as_section_4_2():
         assert t.target_limits == TARGET_LIMITS
 
 
-def test_five_distinct_training_modes():
-    motions = {get_task(n).motion for n in TRAIN_TASKS}
-    assert len(motions) == 5
-    for n in TRAIN_TASKS:
-        t = get_task(n)
+# --- the protocol: training modes, test motions, seed ranges (issue 8 §1) ------------------
+
+
+def test_training_modes_follow_the_section_4_2_law():
+    """Each mode: §4.2 starts and speeds, n ~ N(0.06, 0.1), zero-mean turn rate, the paper's
+    target limits (clip ±0.25, ±3); only the turn sigma differs."""
+    assert len(TRAIN_TASKS) == 5
+    for name in TRAIN_TASKS:
+        t = get_task(name)
         assert (t.uav.x, t.uav.y, t.target.x, t.target.y) == (0, -100, 100, 100)
+        assert (t.uav.speed, t.target.speed) == (4.0, 3.0)
+        assert isinstance(t.motion, PaperRandom) and not t.motion.sigma_is_variance
+        assert (t.motion.accel_mean, t.motion.accel_sigma, t.motion.turn_mean) == (0.06, 0.1, 0)
+        assert t.target_limits == TARGET_LIMITS and t.start_jitter_m == 0
+        assert 1.0 <= t.motion.turn_sigma <= 10.0  # spread around §4.2's 3 rad/s
+
+
+def test_heading_persistence_closed_form_matches_simulation():
+    # the issue's reading of the old modes: |c| = 0.217 for N(0, 3) clipped at ±3
+    assert paper_turn_persistence(0.0, 3.0) == pytest.approx(-0.2165, abs=2e-4)
+    assert paper_turn_persistence(0.2, 0.0) == pytest.approx(np.exp(0.2j))
+    assert abs(paper_turn_persistence(0.2, 3.0)) == pytest.approx(0.2188, abs=2e-4)
+    for name in (*TRAIN_TASKS, *PAPER_TEST_TASKS):
+        task = get_task(name)
+        sim_c = motion_signature(task).persistence
+        assert abs(sim_c - closed_form_persistence(task)) < 0.01, name
+        # i.i.d. turn rates: heading autocorrelation at lag k is c^k
+        assert abs(motion_signature(task).heading_corr[1] - sim_c**2) < 0.01, name
+
+
+def test_training_modes_differ_in_heading_persistence():
+    c = [closed_form_persistence(get_task(n)) for n in TRAIN_TASKS]
+    for i in range(5):
+        for j in range(i + 1, 5):
+            assert abs(c[i] - c[j]) >= SAME_MOTION_TOL, (TRAIN_TASKS[i], TRAIN_TASKS[j])
+            assert not same_motion(get_task(TRAIN_TASKS[i]), get_task(TRAIN_TASKS[j]))
+
+
+def test_no_training_mode_has_the_motion_of_a_test_task():
+    assert set(TEST_TASKS) == {"task1", "task2", "task3", "cv", "circle", "weave"} | {
+        "stop-and-go",
+        "evasive",
+    }
+    for train in TRAIN_TASKS:
+        for test in TEST_TASKS:
+            d = motion_distance(get_task(train), get_task(test))
+            assert d >= SAME_MOTION_TOL, (train, test, d)
+    # held-out families are never in training, whatever the parameters
+    assert {get_task(n).motion.name for n in TRAIN_TASKS} == {"paper"}
+
+
+def _train_start(motion):
+    return dataclasses.replace(get_task("train-1"), name="probe", motion=motion)
+
+
+@pytest.mark.parametrize(
+    ("motion", "test"),
+    [
+        (PaperRandom(0.06, 0.1, 0.2, 3.0), "task1"),  # the old train-2: task1's parameters
+        (PaperRandom(0.06, 0.1, 0.0, 3.0), "task1"),  # §4.2 literally: the bias is drowned
+        (PaperRandom(0.06, 0.2, 0.0, 5.0), "task2"),  # the old train-4
+        (make_motion("constant_velocity"), "cv"),
+    ],
+)
+def test_same_motion_catches_a_test_motion_from_another_start(motion, test):
+    """The rule can fail: these would put a test task's motion into training."""
+    probe = _train_start(motion)
+    if test == "cv":  # same course and speed as the held-out cv target, another start
+        probe = dataclasses.replace(
+            probe, target=get_task("cv").target, target_limits=get_task("cv").target_limits
+        )
+    assert same_motion(probe, get_task(test))
+
+
+def test_seed_ranges_are_disjoint():
+    assert TRAIN_SEED_END <= EVAL_SEED_START
+    for name, task in BUILTIN_TASKS.items():
+        assert is_eval_seed(task.seed), name
+    # for run seed 0 the env seeds are those runs drew before the split: n * episode + j
+    assert episode_seeds(0, 7, 5) == [35, 36, 37, 38, 39]
+    rng = np.random.default_rng(0)
+    for seed, episode in [(0, 0), (10**6, 10**6), (2**40, 3), *rng.integers(0, 2**31, (50, 2))]:
+        for s in episode_seeds(int(seed), int(episode), 5):
+            assert 0 <= s < TRAIN_SEED_END and not is_eval_seed(s)
+    with pytest.raises(SeedRangeError, match="training range"):
+        check_eval_seeds(0, 20)
+    with pytest.raises(SeedRangeError):
+        check_eval_seeds(EVAL_SEED_START - 1, 20)
+    check_eval_seeds(EVAL_SEED_START, 20)
+
+
+def test_training_draws_only_training_seeds_and_eval_only_eval_seeds(tmp_path, monkeypatch):
+    from mavtrack.evaluate import evaluate
+    from mavtrack.learn.train import TrainConfig, Trainer
+    from mavtrack.policy import load_policy
+    from mavtrack.vector_env import TrackingVectorEnv
+
+    drawn: list[int] = []
+    real_reset = TrackingVectorEnv.reset
+
+    def spy(self, *, seed=None, options=None):
+        drawn.extend([seed] if isinstance(seed, int) else list(seed or []))
+        return real_reset(self, seed=seed, options=options)
+
+    monkeypatch.setattr(TrackingVectorEnv, "reset", spy)
+    cfg = TrainConfig(
+        algo="meta-td3",
+        episodes=2,
+        max_steps=5,
+        seed=123_456,
+        out=str(tmp_path / "run"),
+        agent=dict(learning_starts=10**6),
+    )
+    Trainer(cfg).run()
+    assert len(drawn) == 10 and all(0 <= s < TRAIN_SEED_END for s in drawn)
+    drawn.clear()
+    res = evaluate(load_policy("pursuit"), "task1", episodes=3, steps=5)
+    assert drawn == [EVAL_SEED_START + i for i in range(3)] and res.seed == EVAL_SEED_START
+
+
+def test_eval_refuses_training_seeds_unless_asked(capsys, tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from mavtrack.cli import main
+
+    base = ["eval", "--task", "task1", "--episodes", "2", "--steps", "5", "--json"]
+    assert main([*base, "--seed", "0"]) == 2
+    assert "training range" in capsys.readouterr().err
+    seven = _write(tmp_path, GOOD)  # a task file whose own seed (7) is a training seed
+    assert main(["eval", "--task", str(seven), "--episodes", "1", "--steps", "5"]) == 2
+    assert "my-weave's seed 7" in capsys.readouterr().err
+    assert main([*base, "--seed", "0", "--allow-training-seeds"]) == 0
+    out = capsys.readouterr()
+    assert "warning" in out.err and json.loads(out.out)["seed"] == 0
+    assert main(base) == 0
+    assert json.loads(capsys.readouterr().out)["seed"] == EVAL_SEED_START
+    tool = Path(__file__).resolve().parents[1] / "tools" / "paper_tables.py"
+    run = subprocess.run(
+        [sys.executable, str(tool), "--seed", "5", "--episodes", "1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 2 and "training range" in run.stderr
+
+
+def test_toml_task_default_seed_is_an_eval_seed(tmp_path):
+    task = load_task_file(_write(tmp_path, GOOD.replace("seed = 7\n", "")))
+    assert task.seed == EVAL_SEED_START
 
 
 def test_at_least_five_richer_families_are_builtin():

@@ -13,6 +13,7 @@ from mavtrack.env import EPISODE_STEPS
 from mavtrack.evaluate import EvalResult, evaluate
 from mavtrack.metrics import json_safe
 from mavtrack.policy import BUILTIN_POLICIES, load_policy
+from sim.seeds import SeedRangeError, check_eval_seeds
 from sim.tasks import TaskFileError, resolve_task
 from sim.tracking import RewardParams
 
@@ -22,6 +23,7 @@ JSON_KEYS = (
     "min_distance",
     "mean_distance",
     "fluctuation",
+    "steady_fluctuation",
     "within_fraction",
     "capture_step",
     "capture_rate",
@@ -34,7 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "eval",
         help="evaluate a policy on tasks",
         description="Roll out a policy for several seeded episodes per task and report the "
-        "tracking metrics (docs/metrics.md). Episode i uses seed SEED+i.",
+        "tracking metrics (docs/metrics.md). Episode i uses seed SEED+i; seeds start at "
+        "10^9 by default, a range training never draws (sim/seeds.py).",
     )
     p.add_argument(
         "--policy",
@@ -49,7 +52,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--episodes", type=int, default=20, help="episodes per task (default: 20)")
     p.add_argument(
-        "--seed", type=int, default=None, help="first episode seed (default: the task's seed)"
+        "--seed",
+        type=int,
+        default=None,
+        help="first episode seed, >= 10^9 (default: the task's seed, 10^9 for built-ins)",
+    )
+    p.add_argument(
+        "--allow-training-seeds",
+        action="store_true",
+        help="allow seeds below 10^9, where training draws its episodes (the rollouts may "
+        "replay training episodes; a warning is printed)",
     )
     p.add_argument(
         "--steps", type=int, default=EPISODE_STEPS, help="steps per episode (default: 400)"
@@ -94,6 +106,18 @@ def run(args: argparse.Namespace) -> int:
         tasks = [resolve_task(t) for t in (args.task or ["task1"])]
     except (TaskFileError, ValueError) as exc:
         raise CLIError(str(exc)) from None
+    for task in tasks:
+        first = task.seed if args.seed is None else args.seed
+        what = "--seed" if args.seed is not None else f"task {task.name}'s seed"
+        try:
+            check_eval_seeds(first, args.episodes, what)
+        except SeedRangeError as exc:
+            if not args.allow_training_seeds:
+                raise CLIError(str(exc)) from None
+            Console(stderr=True).print(
+                f"[bold yellow]warning:[/] {task.name}: seeds {first}-{first + args.episodes - 1}"
+                " are training-range seeds; these numbers may replay training episodes"
+            )
     try:
         policy = load_policy(args.policy, seed=args.seed)
     except (ValueError, OSError) as exc:
@@ -148,10 +172,11 @@ def run(args: argparse.Namespace) -> int:
     table = Table(
         title=f"policy {results[0].policy}, {args.episodes} episodes per task",
         caption="d in m; mean d, fluct and in D count from the first capture (d < 100 m); "
-        "capture: mean step; rate: episodes that capture (docs/metrics.md)",
+        "fluct ss: over the second half of the episode (Table 4); capture: mean step; "
+        "rate: episodes that capture (docs/metrics.md)",
     )
     table.add_column("task", no_wrap=True)
-    for col in ("return", "std", "min d", "mean d", "fluct", "in D", "capture", "rate"):
+    for col in ("return", "std", "min d", "mean d", "fluct", "fluct ss", "in D", "capture", "rate"):
         table.add_column(col, justify="right")
     for r in results:
         s = r.summary
@@ -162,6 +187,7 @@ def run(args: argparse.Namespace) -> int:
             _row(s["min_distance"]),
             _row(s["mean_distance"]),
             _row(s["fluctuation"]),
+            _row(s["steady_fluctuation"]),
             _row(s["within_fraction"], 3),
             _row(s["capture_step"], 1),
             f"{s['capture_rate']:.0%}",

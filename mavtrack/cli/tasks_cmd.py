@@ -1,4 +1,9 @@
-"""``mavtrack tasks``: list the built-in tasks, or print one as a TOML task file."""
+"""``mavtrack tasks``: list the built-in tasks, or print one as a TOML task file.
+
+The list shows each target motion's heading persistence c = E[exp(i omega)] and mean
+speed (``sim/motion_stats.py``), and for each training mode its distance to the nearest
+test task's motion (a training mode closer than 0.1 would have that test task's motion).
+"""
 
 from __future__ import annotations
 
@@ -10,7 +15,14 @@ from rich.console import Console
 from rich.table import Table
 
 from mavtrack.cli import CLIError
-from sim.tasks import BUILTIN_TASKS, TaskFileError, resolve_task
+from sim.motion_stats import (
+    SAME_MOTION_TOL,
+    closed_form_persistence,
+    format_persistence,
+    motion_distance,
+    motion_signature,
+)
+from sim.tasks import BUILTIN_TASKS, TEST_TASKS, TRAIN_TASKS, Task, TaskFileError, resolve_task
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -53,19 +65,48 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(data, indent=2) if args.json else _toml(data))
         return 0
     if args.json:
-        print(json.dumps({n: t.to_toml_dict() for n, t in BUILTIN_TASKS.items()}))
+        out = {n: t.to_toml_dict() | {"motion_stats": _stats(t)} for n, t in BUILTIN_TASKS.items()}
+        print(json.dumps(out))
         return 0
-    table = Table(title="built-in tasks")
-    for col in ("name", "UAV start", "target start", "motion", "description"):
+    table = Table(
+        title="built-in tasks",
+        caption="c = E\\[exp(i omega)]: heading persistence per step (1 straight, 0 forgets its "
+        "heading, < 0 reverses; docs/tasks.md); v: mean target speed; nearest test: the "
+        f"closest test-task motion and its distance (same motion below {SAME_MOTION_TOL:g})",
+    )
+    for col in ("name", "UAV start", "target start", "motion", "c", "v m/s", "nearest test"):
         table.add_column(col)
+    table.add_column("description")
     for t in BUILTIN_TASKS.values():
+        st = _stats(t)
+        near = st.get("nearest_test")
         table.add_row(
             t.name,
             f"({t.uav.x:g}, {t.uav.y:g}) {t.uav.speed:g} m/s",
             f"({t.target.x:g}, {t.target.y:g}) {t.target.speed:g} m/s "
             f"hdg {math.degrees(t.target.heading):g}",
             t.motion.name,
+            format_persistence(complex(*st["persistence"])),
+            f"{st['mean_speed']:.1f}",
+            f"{near} ({st['nearest_test_distance']:.2f})" if near else "",
             t.description,
         )
     Console().print(table)
     return 0
+
+
+def _stats(task: Task) -> dict:
+    """The motion statistics of a built-in task: c (closed form for the ``paper`` model,
+    simulated otherwise), mean speed, and for a training mode its nearest test motion."""
+    sig = motion_signature(task)
+    exact = closed_form_persistence(task)
+    c = sig.persistence if exact is None else exact
+    out: dict = {
+        "persistence": [round(c.real, 4), round(c.imag, 4)],
+        "mean_speed": round(sig.mean_speed, 3),
+        "rms_displacement_m": round(sig.rms_displacement, 1),
+    }
+    if task.name in TRAIN_TASKS:
+        dist, name = min((motion_distance(task, BUILTIN_TASKS[n]), n) for n in TEST_TASKS)
+        out["nearest_test"], out["nearest_test_distance"] = name, round(dist, 4)
+    return out

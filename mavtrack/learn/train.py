@@ -48,6 +48,7 @@ from mavtrack.learn.nets import ACT_DIM, OBS_DIM
 from mavtrack.learn.td3 import TD3, TD3Config, ddpg_config
 from mavtrack.metrics import METRIC_KEYS, episode_metrics
 from mavtrack.vector_env import TrackingVectorEnv
+from sim.seeds import train_env_seeds
 from sim.tasks import TRAIN_TASKS, resolve_task
 
 ALGOS: tuple[str, ...] = ("ddpg", "td3", "meta-td3")
@@ -135,9 +136,11 @@ def make_agent(algo: str, config: TD3Config, members: int, seed: int) -> TD3 | M
 
 
 def episode_seeds(seed: int, episode: int, n_tasks: int) -> list[int]:
-    """Env seeds of one episode: a pure function of (seed, episode), so resume can rerun it."""
-    base = (int(seed) * 1_000_003 + int(episode)) * n_tasks
-    return [base + j for j in range(n_tasks)]
+    """Env seeds of one episode: a pure function of (seed, episode), so resume can rerun it.
+
+    Always in the training range [0, 10^9) of :mod:`sim.seeds`; evaluation uses 10^9 up.
+    """
+    return train_env_seeds(seed, episode, n_tasks)
 
 
 def _fmt(v: Any) -> Any:
