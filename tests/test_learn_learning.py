@@ -39,7 +39,7 @@ def test_td3_beats_random_on_a_short_task(tmp_path: Path) -> None:
 
 RELATED_TASK = """
 name = "related"
-description = "a new motion mode between train-2 and train-5, from a new start"
+description = "a motion near train-2 (c = +0.09), from a new start"
 seed = 77
 [uav]
 x = 0.0
@@ -91,6 +91,8 @@ def test_fine_tune_from_meta_checkpoint_starts_better(tmp_path: Path) -> None:
             returns = [float(r["return"]) for r in csv.DictReader(f)]
         assert len(returns) == 2
         first[name] = sum(returns) / len(returns)
-    # measured here: meta +48, scratch -44 (uniform random warm-up, then one episode of
-    # updates); the margin leaves room for other machines' float rounding.
-    assert first["meta"] > first["scratch"] + 40, first
+    # measured here with the training modes of issue 8 (docs/tasks.md), meta seeds 0 / 1 / 2:
+    # meta -23 / -2 / -23, scratch -44 (uniform random warm-up, then one episode of
+    # updates); with the old modes meta reached +48. The margin leaves room for other
+    # machines' float rounding.
+    assert first["meta"] > first["scratch"] + 10, first
