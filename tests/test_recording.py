@@ -70,7 +70,8 @@ def test_the_check_catches_an_empty_view(tmp_path):
 
 def test_eval_recording_every_view_shows_data(tmp_path):
     path = tmp_path / "eval.rrd"
-    args = "eval --task task1 --episodes 3 --seed 0 --steps 120 --json --record"
+    args = "eval --task task1 --episodes 3 --seed 0 --allow-training-seeds --steps 120 --json"
+    args += " --record"
     assert main([*args.split(), str(path)]) == 0
     views = view_contents(path)
     empty = [v.name for v, e in views.items() if not e]
@@ -98,7 +99,8 @@ def test_eval_recording_every_view_shows_data(tmp_path):
 
 def test_eval_recording_metrics_read_back(tmp_path, capsys):
     path = tmp_path / "eval.rrd"
-    args = ["eval", "--task", "task2", "--episodes", "2", "--seed", "3", "--json"]
+    args = ["eval", "--task", "task2", "--episodes", "2", "--seed", "3", "--allow-training-seeds"]
+    args += ["--json"]
     assert main([*args, "--record", str(path)]) == 0
     capsys.readouterr()
     direct = evaluate(PursuitPolicy(), "task2", episodes=2, seed=3)
@@ -120,7 +122,10 @@ def test_eval_recording_is_linear_in_steps(tmp_path):
     sizes = []
     for steps in (100, 400):
         path = tmp_path / f"e{steps}.rrd"
-        args = f"eval --task task1 --episodes 2 --seed 0 --steps {steps} --json --record {path}"
+        args = (
+            f"eval --task task1 --episodes 2 --seed 0 --allow-training-seeds --steps {steps} "
+            f"--json --record {path}"
+        )
         assert main(args.split()) == 0
         sizes.append(path.stat().st_size)
     per_step = (sizes[1] - sizes[0]) / (300 * 2)
@@ -275,7 +280,10 @@ def test_eval_connect_streams_to_a_running_rerun(tmp_path):
                 if s.connect_ex(("127.0.0.1", port)) == 0:
                     break
             time.sleep(0.2)
-        args = f"eval --task task1 --episodes 2 --steps 30 --seed 0 --json --connect {port}"
+        args = (
+            "eval --task task1 --episodes 2 --steps 30 --seed 0 --allow-training-seeds "
+            f"--json --connect {port}"
+        )
         assert main(args.split()) == 0
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not (got.exists() and got.stat().st_size > 10_000):
