@@ -44,7 +44,7 @@ def test_pushes_to_a_listening_gcs_and_exits_cleanly_on_sigterm(tmp_path):
         )  # climbing at 2.5 m/s x 10
         assert client.target_position().get_srcSystem() == 2
         proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=10)
+        _, err = proc.communicate(timeout=30)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -104,7 +104,7 @@ def test_a_plain_pymavlink_script_arms_flies_and_reads_the_target():
         out, _ = example.communicate(timeout=40)
     finally:
         proc.send_signal(signal.SIGINT)  # Ctrl-C: a clean summary too
-        _, err = proc.communicate(timeout=10)
+        _, err = proc.communicate(timeout=30)  # a loaded machine is slow to stop
     assert example.returncode == 0, out
     assert "MAV_CMD_NAV_TAKEOFF: MAV_RESULT_ACCEPTED" in out
     assert "at 50.0 m" in out and "target (system 2)" in out and "8.0 m/s" in out

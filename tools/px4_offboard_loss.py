@@ -5,7 +5,9 @@ A pymavlink client takes off (AUTO.TAKEOFF, then HOLD), streams 20 Hz (vehicle t
 velocity setpoints, switches to OFFBOARD, then stops the stream. Per trial it reports, in
 simulated seconds after the last setpoint: when the vehicle switched out of OFFBOARD, and
 when the client first saw the new mode in a HEARTBEAT (1 Hz, so up to 1 s later). Also
-the DO_SET_MODE answer to OFFBOARD with no stream running.
+the DO_SET_MODE answer to OFFBOARD with no stream running, and the trials in which the
+client itself stalled for longer than COM_OF_LOSS_T of vehicle time (at a speedup K, a
+wall-clock stall of COM_OF_LOSS_T / K), so the loss fired while it meant to stream.
 
     python tools/px4_offboard_loss.py --speedup 1 --trials 5
     python tools/px4_offboard_loss.py --speedup 10 --trials 5 --loss-time 2.5
@@ -34,20 +36,27 @@ def wait_sim_time(server, until_s: float, timeout_s: float = 120.0) -> None:
         time.sleep(0.001)
 
 
-def stream_for(c, server, seconds: float, rate_hz: float = 20.0) -> None:
-    """Setpoints at ``rate_hz`` of vehicle time for ``seconds`` of vehicle time."""
+def stream_for(c, server, seconds: float, rate_hz: float = 20.0) -> float:
+    """Setpoints at ``rate_hz`` of vehicle time for ``seconds`` of vehicle time; returns
+    the longest gap between two sends, in vehicle time (a stalled client shows here)."""
     t = server.time_s
     end = t + seconds
+    gap, sent = 0.0, None
     while t < end:
         c.send_velocity(3.0, 0.0, yaw_rad=0.0)
+        now = server.time_s
+        gap = max(gap, now - sent) if sent is not None else gap
+        sent = now
         t += 1.0 / rate_hz
         wait_sim_time(server, t)
         c.drain()
+    return gap
 
 
 def run(speedup: float, trials: int, loss_time_s: float) -> dict:
     config = SimConfig(task="task1", autopilot="px4", speedup=speedup)
     out: dict = {"speedup": speedup, "com_of_loss_t_s": loss_time_s, "trials": []}
+    out["lost_during_stream"] = []  # the longest send gap (vehicle s) of each such trial
     with sim_and_client(config) as (server, c):
         assert c.param_set("COM_OF_LOSS_T", loss_time_s) == loss_time_s
         refused = c.set_mode(Px4Mode.OFFBOARD)
@@ -60,7 +69,11 @@ def run(speedup: float, trials: int, loss_time_s: float) -> dict:
         for _ in range(trials):
             stream_for(c, server, 1.0)
             assert c.set_mode(Px4Mode.OFFBOARD).accepted
-            stream_for(c, server, 2.0)
+            gap = stream_for(c, server, 2.0)
+            if server.vehicle.mode != Px4Mode.OFFBOARD:  # the stream itself stalled
+                out["lost_during_stream"].append(round(gap, 3))
+                assert c.set_mode(Px4Mode.HOLD).accepted
+                continue
             seen_at = None
             while seen_at is None:  # the client's view: the first heartbeat not in OFFBOARD
                 hb = c.recv("HEARTBEAT", timeout_s=30.0)
@@ -73,13 +86,14 @@ def run(speedup: float, trials: int, loss_time_s: float) -> dict:
                 {
                     "switched_s": round(t_change - last, 3),
                     "seen_in_heartbeat_s": round(seen, 3),
+                    "longest_send_gap_s": round(gap, 3),
                     "mode": server.persona.mode_name(mode),
                     "reason": reason,
                 }
             )
             assert c.set_mode(Px4Mode.HOLD).accepted
     for key in ("switched_s", "seen_in_heartbeat_s"):
-        values = [t[key] for t in out["trials"]]
+        values = [t[key] for t in out["trials"]] or [math.nan]
         out[f"{key}_median"] = statistics.median(values)
         out[f"{key}_max"] = max(values)
     return out
