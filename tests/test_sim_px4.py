@@ -118,7 +118,7 @@ def test_offboard_is_refused_without_a_setpoint_stream_and_accepted_with_one():
         airborne_in_hold(c)
         assert c.set_mode(Px4Mode.OFFBOARD).result == REJECTED
         c.send_velocity(5.0, 0.0, yaw_rad=0.0)
-        c.step(round(0.6 * TICKS_PER_S))  # the only setpoint is 0.6 s old: no stream
+        c.step(round(1.1 * TICKS_PER_S))  # the only setpoint is older than COM_OF_LOSS_T
         assert c.set_mode(Px4Mode.OFFBOARD).result == REJECTED
         assert heartbeat(c).custom_mode == Px4Mode.HOLD
         stream(c, 1.0)
@@ -134,7 +134,8 @@ def test_setpoints_are_flown_only_in_offboard():
         stream(c, 3.0)  # received (they are the offboard signal) but not flown in HOLD
         lp = c.latest("LOCAL_POSITION_NED")
         assert abs(lp.x - n0) < 1e-6 and math.hypot(lp.vx, lp.vy) < 1e-6
-        assert server.events.counts["setpoint_ignored"] == 30
+        assert server.events.counts["setpoints_held"] == 30  # routine on PX4, not "ignored"
+        assert "setpoint_ignored" not in server.events.counts
         assert c.set_mode(Px4Mode.OFFBOARD).accepted
         stream(c, 3.0)  # 3 s at up to 2 m/s^2 toward 5 m/s
         lp = c.latest("LOCAL_POSITION_NED")

@@ -83,12 +83,6 @@ class ParamBinding:
     integer: bool = False
 
 
-OFFBOARD_STREAM_MAX_AGE_S = 0.5
-"""PX4 persona: OFFBOARD (switch or arming) needs a setpoint younger than this in
-vehicle time, i.e. a stream faster than 2 Hz. (PX4's own check, ``offboardCheck.cpp``,
-only asks for one within COM_OF_LOSS_T; its docs ask for > 2 Hz before the switch.)"""
-
-
 class Persona(ABC):
     """One autopilot's modes, rules, heartbeat and parameters."""
 
@@ -343,8 +337,16 @@ class Px4Persona(Persona):
         "takeoff_alt_m": 2.5,
     }
 
+    @staticmethod
+    def offboard_signal(vehicle: Vehicle) -> bool:
+        """PX4's offboard signal (``offboardCheck.cpp``): a setpoint arrived less than
+        COM_OF_LOSS_T ago. It gates the switch to OFFBOARD and arming in it, and its loss
+        in OFFBOARD is the offboard-loss failsafe. (PX4's docs ask for a stream above
+        2 Hz; one setpoint within COM_OF_LOSS_T is what the code checks.)"""
+        return vehicle.setpoint_fresh(vehicle.params.offboard_loss_s)
+
     def may_enter(self, vehicle: Vehicle, mode: int) -> Result:
-        if mode == Px4Mode.OFFBOARD and not vehicle.setpoint_fresh(OFFBOARD_STREAM_MAX_AGE_S):
+        if mode == Px4Mode.OFFBOARD and not self.offboard_signal(vehicle):
             return Result.TEMPORARILY_REJECTED  # "Switching to Offboard is currently not available"
         return Result.ACCEPTED
 
@@ -352,7 +354,7 @@ class Px4Persona(Persona):
         b = vehicle.behaviour
         if b in (Behaviour.LAND, Behaviour.RTL):
             return Result.TEMPORARILY_REJECTED  # mode_req_prevent_arming
-        if b is Behaviour.OFFBOARD and not vehicle.setpoint_fresh(OFFBOARD_STREAM_MAX_AGE_S):
+        if b is Behaviour.OFFBOARD and not self.offboard_signal(vehicle):
             return Result.TEMPORARILY_REJECTED
         return Result.ACCEPTED
 
@@ -404,7 +406,7 @@ class Px4Persona(Persona):
 
     def on_tick(self, vehicle: Vehicle) -> None:
         b = vehicle.behaviour
-        if b is Behaviour.OFFBOARD and not vehicle.setpoint_fresh(vehicle.params.offboard_loss_s):
+        if b is Behaviour.OFFBOARD and not self.offboard_signal(vehicle):
             action = OFFBOARD_LOSS_ACTIONS[int(vehicle.params.offboard_loss_action)]
             vehicle.enter_mode(action, "offboard loss")
         elif b is Behaviour.TAKEOFF:

@@ -226,7 +226,10 @@ class SimSummary:
         return json.dumps(self.__dict__, indent=2, sort_keys=True)
 
     def one_line(self) -> str:
-        routine = ("commands_accepted", "setpoints", "steps", "gcs_heartbeats", "ignored_messages")
+        routine = (
+            "commands_accepted", "setpoints", "setpoints_held", "steps", "gcs_heartbeats",
+            "ignored_messages",
+        )  # fmt: skip
         problems = {k: n for k, n in self.events.items() if k not in routine}
         probs = ", ".join(f"{k}={n}" for k, n in sorted(problems.items())) or "none"
         v = self.vehicle

@@ -96,6 +96,9 @@ class SetpointService:
         for what in clipped:
             self.events.note("setpoint_clipped", what, logging.INFO)
         if not v.set_velocity_target(target):
+            if v.persona.keeps_setpoints:  # PX4: the offboard signal, e.g. before OFFBOARD
+                self.events.count("setpoints_held")
+                return False
             self.events.note(
                 "setpoint_ignored",
                 f"mode {v.mode_name}, {'flying' if v.flying else 'on the ground'}",
