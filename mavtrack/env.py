@@ -10,28 +10,29 @@ from gymnasium import spaces
 
 from sim.dynamics import HEADING, SPEED, X, Y
 from sim.tasks import Task, resolve_task
-from sim.tracking import OBS_DIM, RewardParams
+from sim.tracking import ACT_DIM, EPISODE_STEPS, OBS_DIM, RewardParams
+from sim.tracking import scale_action as _scale_action
 from sim.world import TrackingWorld
 
-EPISODE_STEPS = 400
-"""§4.1: an episode has 400 decision steps of dt = 1 s."""
+__all__ = ["EPISODE_STEPS", "TrackingEnv", "body_info", "scale_action"]
+
+_BODY_COLUMNS = {"x": X, "y": Y, "heading": HEADING, "speed": SPEED}
 
 
-def body_info(state: np.ndarray) -> dict[str, float]:
-    """A state row as ``{"x", "y", "heading", "speed"}`` floats (m, m, rad, m/s)."""
-    return {
-        "x": float(state[X]),
-        "y": float(state[Y]),
-        "heading": float(state[HEADING]),
-        "speed": float(state[SPEED]),
-    }
+def body_info(states: np.ndarray) -> dict[str, Any]:
+    """States as ``{"x", "y", "heading", "speed"}`` (m, m, rad, m/s).
+
+    One state row ``(4,)`` gives floats; a batch ``(N, 4)`` gives arrays (copies).
+    """
+    if states.ndim == 1:
+        return {key: float(states[col]) for key, col in _BODY_COLUMNS.items()}
+    return {key: states[:, col].copy() for key, col in _BODY_COLUMNS.items()}
 
 
 def scale_action(action: np.ndarray, task: Task) -> tuple[np.ndarray, np.ndarray]:
     """Map actions in [-1, 1]^2 to (omega rad/s, n m/s^2) with the task's UAV limits (Eq. 5)."""
-    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
     lim = task.uav_limits
-    return a[..., 0] * lim.turn_rate_max, a[..., 1] * lim.accel_max
+    return _scale_action(action, lim.turn_rate_max, lim.accel_max)
 
 
 class TrackingEnv(gym.Env):
@@ -54,7 +55,8 @@ class TrackingEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box(-1, 1, (6,), float32)``, s = [x, y, phi, v, psi, d] (Eq. 4), clipped to [-1, 1]:
+    ``Box(-1, 1, (6,), float32)``, s = [x, y, phi, v, psi, d] (Eq. 4), clipped to [-1, 1].
+    v is normalised by the task's UAV speed limits (shown: the default [0, 20] m/s):
 
     | Num | Observation | Unit | Normalisation | Physical range at +-1 |
     |-----|-------------|------|---------------|-----------------------|
@@ -128,7 +130,7 @@ class TrackingEnv(gym.Env):
         self.max_steps = int(max_steps)
         self.terminate_distance_m = terminate_distance_m
         self.world = TrackingWorld([self.task], self.reward_params, self.max_steps)
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float32)
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(OBS_DIM,), dtype=np.float32)
 
     def _info(self, terms: dict[str, np.ndarray] | None = None) -> dict[str, Any]:
@@ -157,11 +159,10 @@ class TrackingEnv(gym.Env):
         return self.world.observe()[0], self._info()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        action = np.asarray(action, dtype=np.float64).reshape(1, 2)
+        action = np.asarray(action, dtype=np.float64).reshape(1, ACT_DIM)
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action must be finite, got {action[0].tolist()}")
-        omega, n = scale_action(action, self.task)
-        terms = self.world.step(omega, n)
+        terms = self.world.step_normalised(action)
         d = float(terms["distance"][0])
         terminated = self.terminate_distance_m is not None and d > self.terminate_distance_m
         # The time limit lives in the TimeLimit wrapper of the registration; a bare env

@@ -18,20 +18,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from mavtrack.env import EPISODE_STEPS
-from sim.dynamics import HEADING, SPEED, X, Y
+from mavtrack.env import body_info
 from sim.tasks import Task, resolve_task
-from sim.tracking import OBS_DIM, RewardParams
+from sim.tracking import ACT_DIM, EPISODE_STEPS, OBS_DIM, RewardParams
 from sim.world import TrackingWorld
-
-
-def _body(states: np.ndarray) -> dict[str, np.ndarray]:
-    return {
-        "x": states[:, X].copy(),
-        "y": states[:, Y].copy(),
-        "heading": states[:, HEADING].copy(),
-        "speed": states[:, SPEED].copy(),
-    }
 
 
 class TrackingVectorEnv(VectorEnv):
@@ -67,14 +57,12 @@ class TrackingVectorEnv(VectorEnv):
         self.reward_params = reward_params or RewardParams()
         self.terminate_distance_m = terminate_distance_m
         self.world = TrackingWorld(resolved, self.reward_params, self.max_steps)
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(ACT_DIM,), dtype=np.float32)
         self.single_observation_space = spaces.Box(-1.0, 1.0, shape=(OBS_DIM,), dtype=np.float32)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
         self._done = np.zeros(self.num_envs, dtype=bool)
-        self._turn_max = np.array([t.uav_limits.turn_rate_max for t in resolved])
-        self._accel_max = np.array([t.uav_limits.accel_max for t in resolved])
 
     @property
     def tasks(self) -> list[Task]:
@@ -83,14 +71,12 @@ class TrackingVectorEnv(VectorEnv):
     def _set_tasks(self, tasks: Sequence[Task]) -> None:
         for i, t in enumerate(tasks):
             self.world.set_task(i, t)
-        self._turn_max = np.array([t.uav_limits.turn_rate_max for t in self.world.tasks])
-        self._accel_max = np.array([t.uav_limits.accel_max for t in self.world.tasks])
 
     def _info(self, terms: dict[str, np.ndarray] | None) -> dict[str, Any]:
         w = self.world
         info: dict[str, Any] = {
-            "uav": _body(w.uav),
-            "target": _body(w.target),
+            "uav": body_info(w.uav),
+            "target": body_info(w.target),
             "distance": w.distance(),
             "psi": w.psi.copy(),
             "t": w.t.copy(),
@@ -123,12 +109,11 @@ class TrackingVectorEnv(VectorEnv):
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, 2)
+        a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, ACT_DIM)
         if not np.all(np.isfinite(a)):
             raise ValueError("actions must be finite")
-        a = np.clip(a, -1.0, 1.0)
         resetting = self._done.copy()
-        terms = self.world.step(a[:, 0] * self._turn_max, a[:, 1] * self._accel_max)
+        terms = self.world.step_normalised(a)
         rewards = terms["reward"]
         d = terms["distance"]
         terminated = (

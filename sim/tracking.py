@@ -17,6 +17,12 @@ from sim.dynamics import HEADING, SPEED, UAV_LIMITS, Limits, X, Y, wrap_angle
 OBS_DIM = 6
 """s = [x, y, phi, v, psi, d] (Eq. 4)."""
 
+ACT_DIM = 2
+"""a = [omega, n] (Eq. 5)."""
+
+EPISODE_STEPS = 400
+"""§4.1: an episode has 400 decision steps of dt = 1 s."""
+
 
 def distance(uav: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Horizontal UAV-target distance d_t in metres."""
@@ -45,7 +51,8 @@ class ObservationScales:
     d_max_m: float = 6000.0
     """d maps [0, d_max] -> [-1, 1]; d_max is the detection range of Eq. 6."""
     limits: Limits = UAV_LIMITS
-    """v maps [speed_min, speed_max] -> [-1, 1]."""
+    """v maps [speed_min, speed_max] -> [-1, 1]: the task's UAV limits
+    (:class:`sim.world.TrackingWorld` passes ``task.uav_limits``)."""
 
 
 def observation(
@@ -82,6 +89,17 @@ def unnormalise_observation(
         "psi": obs[..., 4] * np.pi,
         "distance": (obs[..., 5] + 1.0) / 2.0 * scales.d_max_m,
     }
+
+
+def scale_action(
+    action: np.ndarray, turn_rate_max: float | np.ndarray, accel_max: float | np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 5: actions in [-1, 1]^2 (clipped) -> (omega rad/s, n m/s^2).
+
+    ``turn_rate_max`` and ``accel_max`` are the UAV limits, scalars or one per row.
+    """
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    return a[..., 0] * turn_rate_max, a[..., 1] * accel_max
 
 
 BandMode = Literal["band", "eq8"]

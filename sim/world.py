@@ -17,10 +17,20 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from sim.dynamics import STATE_DIM, kinematics_step
+from sim.dynamics import STATE_DIM, Limits, kinematics_step
 from sim.targets import MotionModel
 from sim.tasks import Task
-from sim.tracking import RewardParams, distance, los_angle, observation, reward_terms
+from sim.tracking import (
+    EPISODE_STEPS,
+    OBS_DIM,
+    ObservationScales,
+    RewardParams,
+    distance,
+    los_angle,
+    observation,
+    reward_terms,
+    scale_action,
+)
 
 
 def draw_target_noise(motion: MotionModel, rng: np.random.Generator, steps: int) -> np.ndarray:
@@ -38,7 +48,7 @@ class TrackingWorld:
         self,
         tasks: Sequence[Task],
         reward_params: RewardParams = RewardParams(),
-        max_steps: int = 400,
+        max_steps: int = EPISODE_STEPS,
     ) -> None:
         if not tasks:
             raise ValueError("TrackingWorld needs at least one task")
@@ -60,6 +70,15 @@ class TrackingWorld:
         for i, task in enumerate(self.tasks):
             groups.setdefault(id(task), []).append(i)
         self._groups = [(self.tasks[idx[0]], np.array(idx)) for idx in groups.values()]
+        # Observations (Eq. 4) and actions (Eq. 5) are scaled by each task's UAV limits.
+        by_limits: dict[Limits, list[int]] = {}
+        for i, task in enumerate(self.tasks):
+            by_limits.setdefault(task.uav_limits, []).append(i)
+        self._obs_groups = [
+            (ObservationScales(limits=lim), np.array(idx)) for lim, idx in by_limits.items()
+        ]
+        self.turn_rate_max = np.array([t.uav_limits.turn_rate_max for t in self.tasks])
+        self.accel_max = np.array([t.uav_limits.accel_max for t in self.tasks])
         dts = {t.uav_limits.dt for t in self.tasks} | {t.target_limits.dt for t in self.tasks}
         if len(dts) != 1:
             raise ValueError(f"all tasks in a world need one dt, got {sorted(dts)}")
@@ -90,8 +109,13 @@ class TrackingWorld:
         self.psi = los_angle(self.uav, self.target)
 
     def observe(self) -> np.ndarray:
-        """Eq. 4 observations, float32 ``(N, 6)``."""
-        return observation(self.uav, self.target)
+        """Eq. 4 observations, float32 ``(N, 6)``, normalised by each task's UAV limits."""
+        if len(self._obs_groups) == 1:
+            return observation(self.uav, self.target, self._obs_groups[0][0])
+        obs = np.empty((self.n, OBS_DIM), dtype=np.float32)
+        for scales, idx in self._obs_groups:
+            obs[idx] = observation(self.uav[idx], self.target[idx], scales)
+        return obs
 
     def distance(self) -> np.ndarray:
         return distance(self.uav, self.target)
@@ -111,6 +135,10 @@ class TrackingWorld:
             )
             new_target[idx] = kinematics_step(self.target[idx], omega_t, n_t, task.target_limits)
         return new_target
+
+    def step_normalised(self, actions: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`step` with actions in [-1, 1]^2, ``(N, 2)``, scaled by Eq. 5."""
+        return self.step(*scale_action(actions, self.turn_rate_max, self.accel_max))
 
     def step(self, turn_rate: np.ndarray, accel: np.ndarray) -> dict[str, np.ndarray]:
         """Advance every episode one step with UAV controls in physical units.

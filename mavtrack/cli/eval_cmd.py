@@ -64,7 +64,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "replay training episodes; a warning is printed)",
     )
     p.add_argument(
-        "--steps", type=int, default=EPISODE_STEPS, help="steps per episode (default: 400)"
+        "--steps", type=int, default=EPISODE_STEPS, help="steps per episode (default: %(default)s)"
     )
     p.add_argument(
         "--band-mode",

@@ -8,6 +8,7 @@ import dataclasses
 from typing import Any
 
 from mavtrack.cli import CLIError
+from sim.tracking import EPISODE_STEPS
 
 
 def _parse_value(raw: str, default: Any) -> Any:
@@ -92,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
             episodes=pick("episodes", 100),
             seed=pick("seed", 0),
             out=args.out or f"runs/{algo}",
-            max_steps=pick("max_steps", 400),
+            max_steps=pick("max_steps", EPISODE_STEPS),
             checkpoint_every=pick("checkpoint_every", 10),
             threads=pick("threads", 1),
             num_seeds=pick("num_seeds", 1),
@@ -136,7 +137,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="continue the run in --out; unspecified flags come from its checkpoint",
     )
-    p.add_argument("--max-steps", type=int, help="steps per episode (400)")
+    p.add_argument("--max-steps", type=int, help=f"steps per episode ({EPISODE_STEPS})")
     p.add_argument("--checkpoint-every", type=int, metavar="K", help="episodes (10)")
     p.add_argument("--threads", type=int, help="torch threads (1)")
     p.add_argument(

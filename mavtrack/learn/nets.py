@@ -21,10 +21,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-OBS_DIM = 6
-"""s = [x, y, phi, v, psi, d] (Eq. 4)."""
-ACT_DIM = 2
-"""a = [omega, n] (Eq. 5)."""
+from sim.tracking import ACT_DIM, OBS_DIM
 
 
 class EnsembleLinear(nn.Module):
