@@ -18,7 +18,14 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from sim.dynamics import HEADING, SPEED, X, Y, wrap_angle
+from sim.dynamics import HEADING, SPEED, wrap_angle
+from sim.tracking import bearing, distance
+
+
+def _accel_to_speed(v_des: np.ndarray | float, target: np.ndarray, dt: float) -> np.ndarray:
+    """The acceleration that brings the target to ``v_des`` in one step of Eq. 1
+    (before the caller clips it to the target's accel limit)."""
+    return (v_des - target[..., SPEED]) / dt
 
 
 @dataclass(frozen=True)
@@ -87,7 +94,7 @@ class ConstantTurn(MotionModel):
 
     def controls(self, t, target, uav, noise, dt):
         turn = np.full(target.shape[:-1], self.turn_rate)
-        return turn, (self.speed - target[..., SPEED]) / dt
+        return turn, _accel_to_speed(self.speed, target, dt)
 
 
 @dataclass(frozen=True)
@@ -105,7 +112,7 @@ class Weave(MotionModel):
     def controls(self, t, target, uav, noise, dt):
         w = 2.0 * np.pi / self.period_s
         dh = self.amplitude_rad * (np.sin(w * (t + dt)) - np.sin(w * t)) / dt
-        return np.full(target.shape[:-1], dh), (self.speed - target[..., SPEED]) / dt
+        return np.full(target.shape[:-1], dh), _accel_to_speed(self.speed, target, dt)
 
 
 @dataclass(frozen=True)
@@ -126,7 +133,7 @@ class StopAndGo(MotionModel):
         moving = (np.asarray(t) % (self.go_s + self.stop_s)) < self.go_s
         v_des = np.where(moving, self.cruise_speed, 0.0)
         turn = np.where(moving, self.turn_sigma * noise[..., 0], 0.0)
-        return turn, (v_des - target[..., SPEED]) / dt
+        return turn, _accel_to_speed(v_des, target, dt)
 
 
 @dataclass(frozen=True)
@@ -143,13 +150,12 @@ class Evasive(MotionModel):
     turn_sigma: float = 0.05
 
     def controls(self, t, target, uav, noise, dt):
-        away = np.arctan2(target[..., X] - uav[..., X], target[..., Y] - uav[..., Y])
-        d = np.hypot(target[..., X] - uav[..., X], target[..., Y] - uav[..., Y])
-        fleeing = d < self.trigger_radius_m
+        away = bearing(uav, target)  # UAV -> target is the way away from the UAV
+        fleeing = distance(uav, target) < self.trigger_radius_m
         turn_flee = self.turn_gain * wrap_angle(away - target[..., HEADING]) / dt
         turn = np.where(fleeing, turn_flee, self.turn_sigma * noise[..., 0])
         v_des = np.where(fleeing, self.flee_speed, self.cruise_speed)
-        return turn, (v_des - target[..., SPEED]) / dt
+        return turn, _accel_to_speed(v_des, target, dt)
 
 
 MOTION_MODELS: dict[str, type[MotionModel]] = {

@@ -75,13 +75,33 @@ def test_duration_ends_the_run_and_json_goes_to_stdout():
         (["--signing-key", "abcd"], "32 bytes"),
         (["--udp", "10.1.2.3:14550"], "--bind 0.0.0.0"),
         (["--task", "no-such-task"], "unknown task"),
-        (["--speedup", "-3"], "--speedup"),
+        (["--speedup", "-3"], "--speedup must be a positive number"),
+        (["--speedup", "fastest"], "--speedup must be a number or 'max', got 'fastest'"),
         (["--rate", "SR0_BOGUS=3"], "--rate"),
     ],
 )
 def test_user_errors_exit_2_with_a_message(args, message, capsys):
     assert main(["sim", *args]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_speedup_words_and_numbers_pick_the_clock():
+    from sim.mavlink.clock import (
+        SPEEDUP_MAX_WORDS,
+        FastClock,
+        LockstepClock,
+        RealTimeClock,
+        make_clock,
+    )
+
+    for word in (*SPEEDUP_MAX_WORDS, " MAX ", float("inf")):
+        assert isinstance(make_clock(word), FastClock), word
+    clock = make_clock("2.5")
+    assert isinstance(clock, RealTimeClock) and clock.speedup == 2.5
+    assert isinstance(make_clock(10.0, lockstep=True), LockstepClock)
+    for bad in ("0", "-1", "nan", "1e400", "x2", -2.0, float("nan")):
+        with pytest.raises(ValueError, match="--speedup"):
+            make_clock(bad)
 
 
 def free_udp_port() -> int:

@@ -179,6 +179,7 @@ def _signing_key(args: argparse.Namespace) -> bytes | None:
 
 def build_config(args: argparse.Namespace):
     """The :class:`sim.mavlink.server.SimConfig` for parsed arguments; CLIError if bad."""
+    from sim.mavlink.clock import parse_speedup
     from sim.mavlink.link import is_loopback, parse_address
     from sim.mavlink.persona import persona
     from sim.mavlink.protocol.geo import GeoPoint
@@ -204,15 +205,10 @@ def build_config(args: argparse.Namespace):
                 f"--udp {host} is not a loopback address; the pushing socket binds to "
                 f"{args.bind}: add --bind 0.0.0.0 (or this host's address) to reach it"
             )
-    if args.speedup.strip().lower() not in ("max", "inf", "fast"):
-        try:
-            speedup = float(args.speedup)
-        except ValueError:
-            raise CLIError(f"--speedup must be a number or 'max', got {args.speedup!r}") from None
-        if not speedup > 0 or speedup == float("inf"):
-            raise CLIError("--speedup must be a positive number or 'max'")
-    else:
-        speedup = "max"
+    try:
+        speedup = parse_speedup(args.speedup)  # math.inf for 'max'
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
     rates: dict[str, float] = {}
     for item in args.rate:
         name, sep, value = item.partition("=")

@@ -21,7 +21,6 @@ class Clock(ABC):
     """Interface: how far simulated time may advance, and how long to wait for it."""
 
     name = "clock"
-    lockstep = False
 
     @abstractmethod
     def sim_time(self, simulated_s: float) -> float:
@@ -81,7 +80,6 @@ class LockstepClock(Clock):
     """Time advances only by :meth:`request`, called when a STEP command arrives."""
 
     name = "lockstep"
-    lockstep = True
 
     def __init__(self) -> None:
         self.allowed_s = 0.0
@@ -101,14 +99,37 @@ class LockstepClock(Clock):
         return "lockstep (advances on MAV_CMD_USER_1 STEP)"
 
 
+SPEEDUP_MAX_WORDS = ("max", "inf", "fast")
+"""Words ``--speedup`` accepts for "as fast as the CPU allows" (:class:`FastClock`)."""
+
+
+def parse_speedup(speedup: float | str) -> float:
+    """A ``--speedup`` value as simulated seconds per wall second; ``max`` is ``math.inf``.
+
+    Raises ``ValueError`` unless it is a positive finite number or one of
+    :data:`SPEEDUP_MAX_WORDS`.
+    """
+    if isinstance(speedup, str):
+        if speedup.strip().lower() in SPEEDUP_MAX_WORDS:
+            return math.inf
+        try:
+            speedup = float(speedup)
+        except ValueError:
+            raise ValueError(f"--speedup must be a number or 'max', got {speedup!r}") from None
+        if math.isinf(speedup):
+            raise ValueError("--speedup must be a positive number or 'max'")
+    if math.isinf(speedup) and speedup > 0:
+        return math.inf
+    if not speedup > 0 or math.isnan(speedup):
+        raise ValueError("--speedup must be a positive number or 'max'")
+    return float(speedup)
+
+
 def make_clock(speedup: float | str = 1.0, lockstep: bool = False) -> Clock:
-    """The clock for the CLI's ``--speedup`` (a number or ``max``) and ``--lockstep``."""
+    """The clock for the CLI's ``--speedup`` (see :func:`parse_speedup`) and ``--lockstep``."""
     if lockstep:
         return LockstepClock()
-    if isinstance(speedup, str):
-        if speedup.strip().lower() in ("max", "inf", "fast"):
-            return FastClock()
-        speedup = float(speedup)
+    speedup = parse_speedup(speedup)
     if math.isinf(speedup):
         return FastClock()
     return RealTimeClock(speedup)
