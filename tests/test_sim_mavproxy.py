@@ -30,7 +30,10 @@ def test_mavproxy_sees_the_vehicle_and_flies_it():
     assert "Got COMMAND_ACK: DO_SET_MODE: ACCEPTED" in text and "Mode GUIDED" in text
     assert "ARMED" in text and "NAV_TAKEOFF: ACCEPTED" in text
     assert s.relative_alt_mm is not None and s.relative_alt_mm >= 49_990
-    assert s.north_moved_m is not None and s.north_moved_m > 5.0
+    # One 5 m/s setpoint, stopped by GUID_TIMEOUT = 10 simulated seconds: ~50 m, whatever
+    # the load (the session waits on positions and their time_boot_ms, not on wall time).
+    assert s.stopped and s.north_moved_m is not None and 45.0 < s.north_moved_m < 55.0
+    assert "GUID_TIMEOUT     10.0" in text
     assert "custom_mode : 4" in text
     assert "stopped (SIGTERM)" in s.sim_log
     assert s.ok

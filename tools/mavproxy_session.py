@@ -4,8 +4,13 @@
 MAVProxy connects with ``--master=udpin:127.0.0.1:PORT``; the simulator pushes to that
 port, as ArduPilot SITL pushes to a GCS. Commands are typed into MAVProxy's stdin only
 after it has seen the vehicle (``--cmd`` would run before the first heartbeat and be
-lost): GUIDED, arm, takeoff 50 m, ``param set GUID_TIMEOUT``, a body-frame ``velocity``,
-and ``status`` to show mode and position. End of input ends MAVProxy.
+lost): GUIDED, arm, takeoff 50 m, ``param set GUID_TIMEOUT 10``, one body-frame
+``velocity 5 0 0``, and ``status`` to show mode and position. End of input ends MAVProxy.
+
+Every step waits on what MAVProxy prints (an ACK, a parameter, a position and its
+``time_boot_ms``), never for a fixed wall time, so the simulated time that passes does
+not depend on the machine's load: the climb ends at 50 m, and the one velocity setpoint
+flies until GUID_TIMEOUT (10 simulated seconds) stops the vehicle, about 50 m north.
 
     python tools/mavproxy_session.py [--speedup 10] [--task task1]
 
@@ -25,6 +30,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+_NUMBER = re.compile(r"-?[0-9.]+(e[-+]?[0-9]+)?")
+
 
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -39,6 +46,11 @@ class Session:
     ok: bool = False
     relative_alt_mm: int | None = None
     north_moved_m: float | None = None
+    """North distance flown on the one ``velocity 5 0 0`` setpoint until it stopped."""
+    stopped: bool = False
+    """The vehicle came to rest after the setpoint (GUID_TIMEOUT)."""
+    sim_wait_s: float | None = None
+    """Simulated seconds from the position read before the setpoint to the last one."""
 
 
 class _Lines:
@@ -95,9 +107,19 @@ def run_session(speedup: float = 10.0, task: str = "task1", timeout_s: float = 6
             mp.stdin.write(cmd + "\n")  # type: ignore[union-attr]
             mp.stdin.flush()  # type: ignore[union-attr]
 
-        def status_value(field_name: str) -> float | None:
-            m = lines.wait_for(rf"{field_name} : (-?[0-9.]+)", min(5.0, left()))
-            return float(m.group(1)) if m else None
+        def status(msg: str) -> dict[str, float] | None:
+            """MAVProxy's ``status MSG``: the latest MSG's fields (None if it has none)."""
+            send(f"status {msg}")
+            m = lines.wait_for(rf"\b{msg} \{{(.*)\}}", min(5.0, left()))
+            if m is None:
+                return None
+            fields = (item.split(" : ", 1) for item in m.group(1).split(", "))
+            return {k: float(v) for k, v in fields if _NUMBER.fullmatch(v)}
+
+        def pace() -> None:
+            """Let the simulator run ~1 simulated second between polls. Only the polling
+            rate depends on the wall clock: every wait below ends on a message."""
+            time.sleep(min(0.5, 1.0 / speedup))
 
         try:
             if lines.wait_for(r"online system 1", left()) is None:
@@ -111,28 +133,43 @@ def run_session(speedup: float = 10.0, task: str = "task1", timeout_s: float = 6
             send("takeoff 50")
             if lines.wait_for(r"NAV_TAKEOFF: ACCEPTED", left()) is None:
                 return out
-            while time.monotonic() < end:  # 20 s of climb in simulated time
-                time.sleep(0.5)
-                send("status GLOBAL_POSITION_INT")
-                alt = status_value("relative_alt")
-                if alt is not None and alt >= 49_990:
-                    out.relative_alt_mm = int(alt)
+            while time.monotonic() < end:  # until the climb at 2.5 m/s reaches 50 m
+                pos = status("GLOBAL_POSITION_INT")
+                if pos is not None and pos.get("relative_alt", 0.0) >= 49_990:
+                    out.relative_alt_mm = int(pos["relative_alt"])
                     break
-            send("param set GUID_TIMEOUT 10")
-            time.sleep(0.5)
-            send("param show GUID_TIMEOUT")
-            lines.wait_for(r"GUID_TIMEOUT\s+10", min(5.0, left()))
-            send("status LOCAL_POSITION_NED")
-            x0 = status_value("x")
+                pace()
+            # Until the vehicle's PARAM_VALUE has come back. MAVProxy drops a set of a
+            # parameter it has not fetched yet, so the set is repeated (it is idempotent).
+            while time.monotonic() < end:
+                send("param set GUID_TIMEOUT 10")
+                pace()
+                send("param show GUID_TIMEOUT")
+                m = lines.wait_for(r"GUID_TIMEOUT\s+(-?[0-9.]+)", min(5.0, left()))
+                if m is not None and float(m.group(1)) == 10.0:
+                    break
+                pace()
+            start = status("LOCAL_POSITION_NED")
+            if start is None:
+                return out
             send("velocity 5 0 0")
-            time.sleep(min(4.0, 40.0 / speedup))
-            send("status LOCAL_POSITION_NED")
-            x1 = status_value("x")
-            if x0 is not None and x1 is not None:
-                out.north_moved_m = x1 - x0
+            # One setpoint, then GUID_TIMEOUT (10 s simulated) stops the vehicle: wait for
+            # it to have moved and stopped, or for 60 simulated seconds.
+            while time.monotonic() < end:
+                pace()
+                now = status("LOCAL_POSITION_NED")
+                if now is None:
+                    continue
+                out.north_moved_m = now["x"] - start["x"]
+                out.sim_wait_s = (now["time_boot_ms"] - start["time_boot_ms"]) / 1000.0
+                if out.north_moved_m > 5.0 and now["vx"] == 0.0:
+                    out.stopped = True
+                    break
+                if out.sim_wait_s > 60.0:
+                    break
             send("status HEARTBEAT")
             lines.wait_for(r"HEARTBEAT", left())
-            out.ok = out.relative_alt_mm is not None and (out.north_moved_m or 0.0) > 5.0
+            out.ok = out.relative_alt_mm is not None and out.stopped
         finally:
             mp.stdin.close()  # type: ignore[union-attr]  # EOF ends MAVProxy's input loop
             try:
@@ -160,9 +197,10 @@ def main() -> int:
     print("--- mavtrack sim log ---")
     print(s.sim_log.rstrip())
     print("--- result ---")
+    moved = s.north_moved_m if s.north_moved_m is None else round(s.north_moved_m, 2)
     print(
-        f"ok={s.ok} relative_alt_mm={s.relative_alt_mm} "
-        f"north_moved_m={s.north_moved_m if s.north_moved_m is None else round(s.north_moved_m, 2)}"
+        f"ok={s.ok} relative_alt_mm={s.relative_alt_mm} north_moved_m={moved} "
+        f"stopped={s.stopped} sim_wait_s={s.sim_wait_s}"
     )
     return 0 if s.ok else 1
 
