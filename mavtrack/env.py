@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from sim.dynamics import HEADING, SPEED, X, Y
 from sim.tasks import Task, resolve_task
-from sim.tracking import ACT_DIM, EPISODE_STEPS, OBS_DIM, RewardParams
+from sim.tracking import ACT_DIM, EPISODE_STEPS, OBS_DIM, REWARD_TERMS, RewardParams
 from sim.tracking import scale_action as _scale_action
 from sim.world import TrackingWorld
 
@@ -144,7 +144,7 @@ class TrackingEnv(gym.Env):
             "task": self.task.name,
         }
         if terms is not None:
-            for key in ("r_d", "r_psi", "r_e"):
+            for key in REWARD_TERMS:
                 info[key] = float(terms[key][0])
         return info
 

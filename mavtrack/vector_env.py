@@ -20,7 +20,7 @@ from gymnasium.vector.utils import batch_space
 
 from mavtrack.env import body_info
 from sim.tasks import Task, resolve_task
-from sim.tracking import ACT_DIM, EPISODE_STEPS, OBS_DIM, RewardParams
+from sim.tracking import ACT_DIM, EPISODE_STEPS, OBS_DIM, REWARD_TERMS, RewardParams
 from sim.world import TrackingWorld
 
 
@@ -82,7 +82,7 @@ class TrackingVectorEnv(VectorEnv):
             "t": w.t.copy(),
         }
         if terms is not None:
-            for key in ("r_d", "r_psi", "r_e"):
+            for key in REWARD_TERMS:
                 info[key] = terms[key]
         mask = np.ones(self.num_envs, dtype=bool)
         for key in list(info):

@@ -23,6 +23,12 @@ ACT_DIM = 2
 EPISODE_STEPS = 400
 """§4.1: an episode has 400 decision steps of dt = 1 s."""
 
+D_MAX_M = 6000.0
+"""d_max, the detection range: the normaliser of Eq. 6 and of d in Eq. 4."""
+
+REWARD_TERMS = ("r_d", "r_psi", "r_e")
+"""The terms of Eq. 9, as the world reports them and the envs put them in ``info``."""
+
 
 def distance(uav: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Horizontal UAV-target distance d_t in metres."""
@@ -48,7 +54,7 @@ class ObservationScales:
 
     position_m: float = 2500.0
     """x and y are divided by this: half the 5000 m arena side (§4.1)."""
-    d_max_m: float = 6000.0
+    d_max_m: float = D_MAX_M
     """d maps [0, d_max] -> [-1, 1]; d_max is the detection range of Eq. 6."""
     limits: Limits = UAV_LIMITS
     """v maps [speed_min, speed_max] -> [-1, 1]: the task's UAV limits
@@ -111,7 +117,7 @@ class RewardParams:
 
     delta: float = 0.7
     """Weight of the distance term r_d (Eq. 6)."""
-    d_max_m: float = 6000.0
+    d_max_m: float = D_MAX_M
     """Normaliser of Eq. 6."""
     epsilon: float = 0.4
     """Weight of the psi-change term r_psi (Eq. 7)."""

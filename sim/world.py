@@ -23,6 +23,7 @@ from sim.tasks import Task
 from sim.tracking import (
     EPISODE_STEPS,
     OBS_DIM,
+    REWARD_TERMS,
     ObservationScales,
     RewardParams,
     distance,
@@ -157,4 +158,5 @@ class TrackingWorld:
         self.psi = los_angle(self.uav, self.target)
         d = distance(self.uav, self.target)
         r_d, r_psi, r_e = reward_terms(d, self.psi, psi_prev, self.reward_params)
-        return {"reward": r_d + r_psi + r_e, "r_d": r_d, "r_psi": r_psi, "r_e": r_e, "distance": d}
+        terms = dict(zip(REWARD_TERMS, (r_d, r_psi, r_e), strict=True))
+        return {"reward": r_d + r_psi + r_e, **terms, "distance": d}
