@@ -159,9 +159,8 @@ def _as_env_action(a: np.ndarray) -> np.ndarray:
     return np.clip(np.asarray(a, dtype=np.float32), -1.0, 1.0).astype(np.float64)
 
 
-def _step(w: TrackingWorld, task: Task, a: np.ndarray) -> np.ndarray:
-    lim = task.uav_limits
-    return w.step(a[:, 0] * lim.turn_rate_max, a[:, 1] * lim.accel_max)["reward"]
+def _step(w: TrackingWorld, a: np.ndarray) -> np.ndarray:
+    return w.step_normalised(a)["reward"]  # Eq. 5 with the world's tasks' UAV limits
 
 
 # ---- the hindsight controller ----------------------------------------------------------------
@@ -257,7 +256,7 @@ def _run(
             a = np.where(free[:, None], hindsight_action(w, task, path, row_episode, gains), a)
         a = _as_env_action(a)
         taken[i] = a
-        ret += _step(w, task, a)
+        ret += _step(w, a)
     return ret, taken
 
 
@@ -371,7 +370,7 @@ def plan(
             base_state = _State(start.uav, start.target, start.t, start.psi)
             _load(base, base_state, 1)
             for a in best_actions[t0 : t0 + c.stride]:
-                prefix += _step(base, task, _as_env_action(a))
+                prefix += _step(base, _as_env_action(a))
             start = _snapshot(base)
             if progress:
                 progress(min(1.0, (t0 + c.stride) / steps))
