@@ -13,7 +13,7 @@ from sim.mavlink.client import VehicleClient
 from sim.mavlink.protocol.dialect import mavlink
 from sim.mavlink.protocol.geo import DEFAULT_HOME
 from sim.mavlink.protocol.modes import CopterMode, Px4Mode
-from sim.mavlink.server import SimConfig
+from sim.mavlink.server import SimConfig, SimServer
 from sim.mavlink.testing import sim_and_client
 
 pytestmark = pytest.mark.timeout(60)
@@ -168,3 +168,19 @@ def test_cli_flags_map_to_config_fields():
 def test_cli_rejects_bad_fault_flags(argv, message):
     with pytest.raises(CLIError, match=message):
         parse(*argv)
+
+
+def test_param_flag_sets_initial_values_as_param_set_would():
+    config = parse("--autopilot", "px4", "--lockstep", "--param", "com_of_loss_t=2.5")
+    assert config.params == {"COM_OF_LOSS_T": 2.5}
+    with sim_and_client(config) as (server, c):
+        assert c.param_get("COM_OF_LOSS_T") == 2.5
+        assert server.vehicle.params.offboard_loss_s == 2.5
+    for bad, message in (
+        ({"GUID_TIMEOUT": 5.0}, "no parameter"),
+        ({"COM_OBL_RC_ACT": 9.0}, "refused"),
+    ):
+        with pytest.raises(ValueError, match=message):
+            SimServer(lockstep("px4", params=bad))
+    with pytest.raises(CLIError, match="NAME=VALUE"):
+        parse("--param", "GUID_TIMEOUT")

@@ -67,6 +67,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="N",
         help="the vehicle's MAVLink system id, 1-250 except the target's 2 (default %(default)s)",
     )
+    vehicle.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="initial parameter value, e.g. COM_OF_LOSS_T=2 or GUID_TIMEOUT=5 (repeatable)",
+    )
     world = p.add_argument_group("world")
     world.add_argument(
         "--task",
@@ -236,6 +243,15 @@ def build_config(args: argparse.Namespace):
         value = getattr(args, flag)
         if value is not None and not (math.isfinite(value) and value >= 0):
             raise CLIError(f"--{flag.replace('_', '-')} must be a time >= 0 s, got {value}")
+    params: dict[str, float] = {}
+    for item in args.param:
+        name, sep, value = item.partition("=")
+        try:
+            params[name.strip().upper()] = float(value)
+        except ValueError:
+            raise CLIError(f"--param expects NAME=VALUE, got {item!r}") from None
+        if not sep or not name.strip():
+            raise CLIError(f"--param expects NAME=VALUE, got {item!r}")
     mode_change = None
     if args.mode_change_after:
         at_text, mode_name = args.mode_change_after
@@ -275,6 +291,7 @@ def build_config(args: argparse.Namespace):
         silence_after_s=args.silence_after,
         refuse_arm=args.refuse_arm,
         mode_change_after=mode_change,
+        params=params,
     )
 
 
@@ -292,7 +309,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         try:
             server = SimServer(config)
-        except OSError as exc:
+        except (OSError, ValueError) as exc:
             raise CLIError(str(exc)) from None
         print(server.status_line(), file=sys.stderr, flush=True)
         previous = signal.signal(signal.SIGTERM, lambda *_: server.stop("SIGTERM"))

@@ -131,6 +131,8 @@ class SimConfig:
     """Fault: every arm request is refused (ArduPilot FAILED, PX4 TEMPORARILY_REJECTED)."""
     mode_change_after: tuple[float, str] | None = None
     """Fault: (time, mode name): a pilot switches the vehicle to that mode at that time."""
+    params: dict[str, float] = field(default_factory=dict)
+    """Initial parameter values by name (as PARAM_SET would set them, checked the same)."""
 
 
 def make_params(config: SimConfig, vp: VehicleParams, who: Persona) -> ParamTable:
@@ -292,6 +294,8 @@ class SimServer:
         self.missions = MissionService(self.mav)
         self.setpoints = SetpointService(self.vehicle, self.events)
         self._register_commands()
+        for name, value in config.params.items():
+            self._initial_param(name, value)
 
         self.ticks = 0
         self._logged_mode_changes = 0
@@ -334,6 +338,18 @@ class SimServer:
             vp.limits = Limits(lim.speed_min, lim.speed_max, lim.accel_max, value, lim.dt)
         elif name in STREAM_GROUPS:
             self.streams.set_group_rate(name, value)
+
+    def _initial_param(self, name: str, value: float) -> None:
+        """``SimConfig.params``: set as PARAM_SET would; ValueError if unknown or refused."""
+        if name not in self.params.specs:
+            known = ", ".join(self.params.order)
+            raise ValueError(
+                f"no parameter {name!r} in the {self.persona.name} persona (known: {known})"
+            )
+        if not self.params.set(name, value):
+            spec = self.params.specs[name]
+            limits = f"{spec.min:g}..{spec.max:g}" + (", read-only" if spec.read_only else "")
+            raise ValueError(f"parameter {name} = {value:g} refused ({limits})")
 
     def _register_commands(self) -> None:
         reg = self.commands.register
@@ -689,6 +705,9 @@ class SimServer:
                     for t, m, r in v.mode_changes
                 ],
                 "faults": [{"t_s": round(t, 6), "what": w} for t, w in self.fault_log],
+                "last_setpoint_s": (
+                    round(v.last_setpoint_s, 6) if math.isfinite(v.last_setpoint_s) else None
+                ),
                 "armed": v.armed,
                 "landed_state": v.landed_state.name,
                 "north_m": round(n, 3),
