@@ -55,8 +55,9 @@ async def first(aiter):
     raise RuntimeError("stream ended")
 
 
-async def fly(address: str, alt_m: float, session: Session) -> Session:
-    drone = System()
+async def fly(address: str, alt_m: float, session: Session, grpc_port: int = 50051) -> Session:
+    # Each session its own mavsdk_server port: two on 50051 would talk to each other's drone.
+    drone = System(port=grpc_port)
     await drone.connect(system_address=address)
     t0 = time.monotonic()
 
@@ -125,8 +126,8 @@ async def fly(address: str, alt_m: float, session: Session) -> Session:
     return session
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+def free_port(kind: int = socket.SOCK_DGRAM) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
 
@@ -135,7 +136,7 @@ def run_session(
     autopilot: str, speedup: float = 5.0, alt_m: float = 50.0, timeout_s: float = 120.0
 ) -> Session:
     """Start ``mavtrack sim --autopilot AUTOPILOT`` on a free loopback port and fly it."""
-    port = free_udp_port()
+    port = free_port()
     sim = subprocess.Popen(
         [sys.executable, "-m", "mavtrack", "sim", "--autopilot", autopilot,
          "--udp", f"127.0.0.1:{port}", "--speedup", str(speedup), "--duration", "3600"],
@@ -143,7 +144,9 @@ def run_session(
     )  # fmt: skip
     session = Session()
     try:
-        asyncio.run(asyncio.wait_for(fly(f"udpin://127.0.0.1:{port}", alt_m, session), timeout_s))
+        address = f"udpin://127.0.0.1:{port}"
+        grpc = free_port(socket.SOCK_STREAM)
+        asyncio.run(asyncio.wait_for(fly(address, alt_m, session, grpc), timeout_s))
     except TimeoutError:
         session.transcript.append(f"timed out after {timeout_s} s")
     finally:
@@ -165,12 +168,13 @@ def main() -> int:
     )
     parser.add_argument("--alt", type=float, default=50.0)
     parser.add_argument("--speedup", type=float, default=5.0, help="with --sim")
+    parser.add_argument("--grpc-port", type=int, default=50051, help="mavsdk_server's port")
     args = parser.parse_args()
     if args.sim:
         s = run_session(args.sim, args.speedup, args.alt)
         print(s.sim_log.strip().splitlines()[-1] if s.sim_log.strip() else "(no sim output)")
     else:
-        s = asyncio.run(fly(args.address, args.alt, Session()))
+        s = asyncio.run(fly(args.address, args.alt, Session(), args.grpc_port))
     return 0 if s.ok else 1
 
 
