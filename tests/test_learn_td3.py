@@ -11,7 +11,8 @@ import torch
 from mavtrack.learn.buffers import ReplayBatch
 from mavtrack.learn.nets import Actor, Critic, mlp_backward, mlp_forward_cached
 from mavtrack.learn.optim import FusedAdam
-from mavtrack.learn.td3 import TD3, TD3Config, ddpg_config, target_policy_smoothing, td_target
+from mavtrack.learn.config import TD3Config, ddpg_config
+from mavtrack.learn.td3 import TD3, target_policy_smoothing, td_target
 
 
 def _autograd_params(net: torch.nn.Module) -> list[torch.Tensor]:

@@ -1,49 +1,144 @@
 """``mavtrack train``: DDPG, TD3 or Meta-TD3 on tracking tasks (a wrapper of
-:class:`mavtrack.learn.train.Trainer`)."""
+:class:`mavtrack.learn.train.Trainer`).
+
+Its flags are generated from the fields of :class:`~mavtrack.learn.config.TrainConfig`
+and :class:`~mavtrack.learn.config.MetaTD3Config` (which extends ``TD3Config``): the
+flag name, type, choices and help text come from each field, and the default is the
+field's own, so it lives in one place. A flag not given leaves the field at its default
+(or, with ``--resume``, at the checkpoint's value).
+"""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-from typing import Any
+import re
+import types
+import typing
+from typing import Any, Literal
 
 from mavtrack.cli import CLIError
-from sim.tracking import EPISODE_STEPS
+from mavtrack.learn.config import (
+    ALGOS,
+    MetaTD3Config,
+    TD3Config,
+    TrainConfig,
+    ddpg_config,
+    field_docs,
+)
+
+RUN_FLAGS_SKIPPED = frozenset({"agent", "tasks"})
+"""TrainConfig fields without a generated flag: ``agent`` is the agent flags below,
+``tasks`` is the repeatable ``--task``."""
+META_ONLY = tuple(
+    f.name
+    for f in dataclasses.fields(MetaTD3Config)
+    if f.name not in TD3Config.__dataclass_fields__
+)
 
 
-def _parse_value(raw: str, default: Any) -> Any:
-    if isinstance(default, bool):
-        if raw.lower() in ("1", "true", "yes", "on"):
-            return True
-        if raw.lower() in ("0", "false", "no", "off"):
-            return False
-        raise ValueError(f"expected a boolean, got {raw!r}")
-    if isinstance(default, int):
-        return int(raw)
-    if isinstance(default, float):
-        return float(raw)
-    if isinstance(default, tuple):
-        return tuple(int(x) for x in raw.split(","))
-    return raw
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _base_type(field: dataclasses.Field[Any], owner: type) -> Any:
+    """The field's type without ``| None``."""
+    t = typing.get_type_hints(owner)[field.name]
+    if typing.get_origin(t) in (typing.Union, types.UnionType):
+        t = next(a for a in typing.get_args(t) if a is not type(None))
+    return t
+
+
+def _parse_bool(raw: str) -> bool:
+    if raw.lower() in ("1", "true", "yes", "on"):
+        return True
+    if raw.lower() in ("0", "false", "no", "off"):
+        return False
+    raise ValueError(f"expected a boolean, got {raw!r}")
+
+
+def _parse_ints(raw: str) -> tuple[int, ...]:
+    return tuple(int(x) for x in raw.split(","))
+
+
+def _converter(t: Any) -> Any:
+    """A str -> value parser for a field type (for ``--set`` and typed flags)."""
+    if t is bool:
+        return _parse_bool
+    if typing.get_origin(t) is tuple:
+        return _parse_ints
+    if typing.get_origin(t) is Literal:
+        choices = typing.get_args(t)
+
+        def choose(raw: str) -> str:
+            if raw not in choices:
+                raise ValueError(f"choose from {', '.join(choices)}, got {raw!r}")
+            return raw
+
+        return choose
+    return t
+
+
+def _help(doc: str, default_text: str) -> str:
+    text = re.sub(r":\w+:`~?([^`]+)`", r"\1", doc)  # :func:`x` -> x
+    text = " ".join(text.replace("``", "").split()).replace("%", "%%")
+    return f"{text} (default: {default_text})" if default_text else text
+
+
+def _default_text(name: str, default: Any, ddpg_default: Any = None) -> str:
+    if default is None:
+        return "auto" if name == "bf16" else ""
+    if default in ("", ()) or isinstance(default, dict):
+        return ""
+    if ddpg_default is not None and ddpg_default != default:
+        return f"{_show(default)}; ddpg: {_show(ddpg_default)}"
+    return _show(default)
+
+
+def _show(value: Any) -> str:
+    return ",".join(str(x) for x in value) if isinstance(value, tuple) else str(value)
+
+
+def _add_fields(
+    group: argparse._ArgumentGroup, owner: type, names: tuple[str, ...], ddpg: Any = None
+) -> None:
+    docs = field_docs(owner)
+    for f in dataclasses.fields(owner):
+        if f.name not in names:
+            continue
+        t = _base_type(f, owner)
+        default = f.default if f.default is not dataclasses.MISSING else None
+        ddpg_default = getattr(ddpg, f.name) if ddpg is not None else None
+        kwargs: dict[str, Any] = {
+            "dest": f.name,
+            "default": None,
+            "help": _help(docs.get(f.name, ""), _default_text(f.name, default, ddpg_default)),
+        }
+        if t is bool:
+            kwargs["action"] = argparse.BooleanOptionalAction
+        elif typing.get_origin(t) is Literal:
+            kwargs["choices"] = typing.get_args(t)
+        elif typing.get_origin(t) is tuple:
+            kwargs.update(type=_parse_ints, metavar="N,N")
+        else:
+            kwargs["type"] = t
+        group.add_argument(_flag(f.name), **kwargs)
 
 
 def agent_overrides(algo: str, pairs: list[str]) -> dict[str, Any]:
     """``KEY=VALUE`` pairs as typed overrides of the algorithm's config dataclass."""
-    from mavtrack.learn.meta_td3 import MetaTD3Config
-    from mavtrack.learn.td3 import TD3Config
-
     cls = MetaTD3Config if algo == "meta-td3" else TD3Config
-    defaults = {f.name: getattr(cls(), f.name) for f in dataclasses.fields(cls)}
+    fields = {f.name: f for f in dataclasses.fields(cls)}
     out: dict[str, Any] = {}
     for pair in pairs:
         key, sep, raw = pair.partition("=")
         key = key.strip().replace("-", "_")
         if not sep:
             raise CLIError(f"--set wants KEY=VALUE, got {pair!r}")
-        if key not in defaults:
-            raise CLIError(f"unknown {algo} option {key!r}; options: {', '.join(defaults)}")
+        if key not in fields:
+            raise CLIError(f"unknown {algo} option {key!r}; options: {', '.join(fields)}")
         try:
-            out[key] = _parse_value(raw, defaults[key])
+            out[key] = _converter(_base_type(fields[key], cls))(raw)
         except ValueError as exc:
             raise CLIError(f"--set {key}: {exc}") from None
     return out
@@ -58,9 +153,13 @@ def _saved_run(out: str) -> dict[str, Any]:
     return {**obj["train_config"], "agent": dict(obj["agent_config"])}
 
 
+RESUMED_FIELDS = ("episodes", "seed", "max_steps", "checkpoint_every", "threads", "num_seeds")
+"""TrainConfig fields that ``--resume`` takes from the checkpoint when not given."""
+
+
 def run(args: argparse.Namespace) -> int:
     from mavtrack.learn.checkpoint import CheckpointError
-    from mavtrack.learn.train import CHECKPOINT_NAME, POLICY_NAME, TrainConfig, Trainer
+    from mavtrack.learn.train import CHECKPOINT_NAME, POLICY_NAME, Trainer
 
     if args.init and args.resume:
         raise CLIError("--init starts a new run; --resume continues one: pick one")
@@ -69,42 +168,41 @@ def run(args: argparse.Namespace) -> int:
     try:
         # --resume: flags not given come from the checkpoint; given ones must match it.
         saved = _saved_run(args.out) if args.resume else {}
-        algo = args.algo or saved.get("algo", "td3")
+        algo = args.algo or saved.get("algo", TrainConfig.algo)
         if saved and algo != saved["algo"]:
             raise CLIError(f"cannot resume: the run in {args.out} is {saved['algo']}, not {algo}")
         overrides = dict(saved.get("agent", {}))
         overrides.update(agent_overrides(algo, args.set or []))
-        if args.bf16:
-            overrides["bf16"] = True
-        if args.compile:
-            overrides["compile"] = True
-        if args.beta is not None:
-            if algo != "meta-td3":
-                raise CLIError("--beta applies to --algo meta-td3 only")
-            overrides["beta"] = args.beta
-
-        def pick(name: str, default: Any) -> Any:
+        for name in MetaTD3Config.__dataclass_fields__:
             value = getattr(args, name)
-            return value if value is not None else saved.get(name, default)
-
+            if value is None:
+                continue
+            if name in META_ONLY and algo != "meta-td3":
+                raise CLIError(f"{_flag(name)} applies to --algo meta-td3 only")
+            overrides[name] = value
+        run_fields: dict[str, Any] = {}
+        for name in RESUMED_FIELDS:
+            value = getattr(args, name)
+            if value is None:
+                value = saved.get(name)
+            if value is not None:
+                run_fields[name] = value
+        if args.band_mode or saved:
+            run_fields["band_mode"] = args.band_mode or saved.get("band_mode", "band")
         config = TrainConfig(
             algo=algo,
             tasks=tuple(args.task or saved.get("tasks", ())),
-            episodes=pick("episodes", 100),
-            seed=pick("seed", 0),
-            out=args.out or f"runs/{algo}",
-            max_steps=pick("max_steps", EPISODE_STEPS),
-            checkpoint_every=pick("checkpoint_every", 10),
-            threads=pick("threads", 1),
-            num_seeds=pick("num_seeds", 1),
+            out=args.out or "",
             init=args.init,
             agent=overrides,
+            **run_fields,
         )
         trainer = Trainer(config, resume=args.resume)
     except (ValueError, CheckpointError) as exc:
         raise CLIError(str(exc)) from None
     if args.resume:
         print(f"resuming {config.out} after episode {trainer.episodes_done}")
+    print(f"mavtrack train: {config.algo} on {', '.join(config.tasks)}; {trainer.speed_choices()}")
     trainer.run(progress=not args.no_progress)
     print(f"checkpoint: {trainer.out / CHECKPOINT_NAME}")
     print(f"policy:     {trainer.out / POLICY_NAME}")
@@ -118,44 +216,36 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="train DDPG, TD3 or Meta-TD3",
         description=(
             "Train a policy. Meta-TD3 takes several --task (default train-1..train-5) and "
-            "writes a meta-policy checkpoint; TD3 --init CHECKPOINT fine-tunes from it."
+            "writes a meta-policy checkpoint; TD3 --init CHECKPOINT fine-tunes from it. "
+            "bf16 and the torch thread count are chosen for this machine and printed at "
+            "start; --bf16/--no-bf16 and --threads override them."
         ),
     )
-    p.add_argument("--algo", choices=("ddpg", "td3", "meta-td3"), help="default td3")
-    p.add_argument(
+    run_group = p.add_argument_group("run")
+    run_group.add_argument("--algo", choices=ALGOS, help=f"algorithm (default: {TrainConfig.algo})")
+    run_group.add_argument(
         "--task",
         action="append",
         metavar="TASK",
-        help="task name or .toml (repeat for Meta-TD3); default task1, or train-1..5",
+        help=_help(field_docs(TrainConfig)["tasks"], "") + " Repeat for Meta-TD3.",
     )
-    p.add_argument("--episodes", type=int, help="episodes, per task for Meta-TD3 (100)")
-    p.add_argument("--seed", type=int, help="seed (0)")
-    p.add_argument("--out", metavar="DIR", help="run folder (default runs/ALGO)")
-    p.add_argument("--init", metavar="CHECKPOINT", help="start from a checkpoint or policy")
-    p.add_argument(
+    run_fields = tuple(f.name for f in dataclasses.fields(TrainConfig))
+    names = tuple(n for n in run_fields if n not in RUN_FLAGS_SKIPPED and n != "algo")
+    _add_fields(run_group, TrainConfig, names)
+    run_group.add_argument(
         "--resume",
         action="store_true",
         help="continue the run in --out; unspecified flags come from its checkpoint",
     )
-    p.add_argument("--max-steps", type=int, help=f"steps per episode ({EPISODE_STEPS})")
-    p.add_argument("--checkpoint-every", type=int, metavar="K", help="episodes (10)")
-    p.add_argument("--threads", type=int, help="torch threads (1)")
-    p.add_argument(
-        "--num-seeds",
-        type=int,
-        metavar="N",
-        help="TD3/DDPG: N independent agents trained as one stacked ensemble (1)",
-    )
-    p.add_argument("--bf16", action="store_true", help="bf16 matmuls (AMX); fp32 weights and Adam")
-    p.add_argument(
-        "--compile", action="store_true", help="torch.compile the updates (~30 s at start)"
-    )
-    p.add_argument("--beta", type=float, help="Meta-TD3 meta step size (Eq. 14)")
-    p.add_argument(
+    run_group.add_argument("--no-progress", action="store_true", help="no progress bar")
+    agent = p.add_argument_group("agent (TD3 and DDPG; Meta-TD3's inner TD3)")
+    td3_fields = tuple(TD3Config.__dataclass_fields__)
+    _add_fields(agent, TD3Config, td3_fields, ddpg=ddpg_config(bf16=False))
+    _add_fields(p.add_argument_group("Meta-TD3 (--algo meta-td3)"), MetaTD3Config, META_ONLY)
+    agent.add_argument(
         "--set",
         action="append",
         metavar="KEY=VALUE",
-        help="any config field, e.g. --set batch_size=128 --set meta_reduce=mean",
+        help="any agent field by name, e.g. --set batch_size=128 --set meta_reduce=mean",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)

@@ -33,12 +33,10 @@ class ReplayBatch(NamedTuple):
 
 
 class ReplayBuffer:
-    """Ring buffer of one task ``B_{T_j}`` over a slice of shared storage."""
+    """Ring index and sampling generator of one task ``B_{T_j}``; its rows live in the
+    :class:`MultiTaskReplayBuffer`'s shared storage."""
 
-    def __init__(
-        self, storage: dict[str, torch.Tensor], capacity: int, seed: int | None = None
-    ) -> None:
-        self.storage = storage
+    def __init__(self, capacity: int, seed: int | None = None) -> None:
         self.capacity = int(capacity)
         self.pos = 0
         self.full = False
@@ -95,10 +93,7 @@ class MultiTaskReplayBuffer:
             "next_obs": torch.zeros(n, c, obs_dim),
             "terminated": torch.zeros(n, c),
         }
-        self.buffers = [
-            ReplayBuffer({k: v[j] for k, v in self.storage.items()}, c, seed=seed * 1000 + j)
-            for j in range(n)
-        ]
+        self.buffers = [ReplayBuffer(c, seed=seed * 1000 + j) for j in range(n)]
         self._rows = torch.arange(n).unsqueeze(1)
         self._offsets = self._rows * c
         self._flat = {k: v.view(n * c, *v.shape[2:]) for k, v in self.storage.items()}

@@ -10,46 +10,15 @@ options of :class:`MetaTD3Config`; ``docs/algorithm.md`` gives the reasons.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
 import torch
 
 from mavtrack.learn.buffers import MultiTaskReplayBuffer
+from mavtrack.learn.config import MetaTD3Config
 from mavtrack.learn.nets import Actor, Critic, EnsembleMLP
-from mavtrack.learn.td3 import TD3, TD3Config, check_shapes
-
-
-@dataclass
-class MetaTD3Config(TD3Config):
-    """TD3's hyper-parameters (the inner update) plus the outer meta-learning step."""
-
-    beta: float = 0.2
-    """Meta step size beta of Eq. 14 (not given in the paper; see docs/algorithm.md)."""
-    meta_update_freq: int = 10
-    """Env steps (= inner updates per task) between meta steps (§4.2: every 10 steps)."""
-    meta_reduce: Literal["sum", "mean"] = "sum"
-    """Eq. 14 as printed (``sum`` over tasks) or Reptile's ``mean`` (sum with beta / n)."""
-    meta_source: Literal["target", "online"] = "target"
-    """Which task nets enter Eq. 14: the target nets theta_hat (as printed) or the online."""
-    reset: Literal["meta_step", "episode"] = "meta_step"
-    """When task nets are reset from the meta nets (lines 26-27): after every meta step,
-    or once per episode (the reading where line 25 closes the ``for t`` loop)."""
-    reset_optimizer: bool = False
-    """Zero the task nets' Adam moments at each reset (the paper does not say)."""
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if self.meta_update_freq < 1:
-            raise ValueError("meta_update_freq must be >= 1")
-        if self.meta_reduce not in ("sum", "mean") or self.meta_source not in (
-            "target",
-            "online",
-        ):
-            raise ValueError("meta_reduce must be sum|mean and meta_source target|online")
-        if self.reset not in ("meta_step", "episode"):
-            raise ValueError("reset must be meta_step|episode")
+from mavtrack.learn.td3 import TD3, check_shapes
 
 
 def meta_step(

@@ -25,7 +25,8 @@ from sim.tracking import ACT_DIM, OBS_DIM
 
 
 class EnsembleLinear(nn.Module):
-    """``E`` independent linear layers: ``y[e] = x[e] @ W[e] + b[e]`` in one ``baddbmm``."""
+    """The parameters of ``E`` independent linear layers, ``y[e] = x[e] @ W[e] + b[e]``
+    (applied by :func:`mlp_forward`, one ``baddbmm`` per layer)."""
 
     def __init__(
         self,
@@ -43,9 +44,6 @@ class EnsembleLinear(nn.Module):
         b = torch.empty(members, 1, out_features).uniform_(-bound, bound, generator=generator)
         self.weight = nn.Parameter(w)
         self.bias = nn.Parameter(b)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.baddbmm(self.bias, x, self.weight)
 
 
 def mlp_forward(

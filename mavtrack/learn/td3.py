@@ -12,13 +12,13 @@ its own loss and Adam (elementwise) treats each exactly as if it had its own opt
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import torch
 
 from mavtrack.learn.buffers import MultiTaskReplayBuffer, ReplayBatch
+from mavtrack.learn.config import TD3Config
 from mavtrack.learn.nets import (
     ACT_DIM,
     Actor,
@@ -30,59 +30,6 @@ from mavtrack.learn.nets import (
     mlp_forward_cached,
 )
 from mavtrack.learn.optim import FusedAdam
-
-
-@dataclass
-class TD3Config:
-    """Hyper-parameters of TD3 / DDPG; defaults are the paper's (§4.1) where it gives them."""
-
-    hidden: tuple[int, ...] = (256, 256)
-    """Hidden layer sizes of actor and critics (§4.1: 6x256x256x2 and 8x256x256x1)."""
-    actor_lr: float = 3e-4
-    """Adam learning rate of the actor (§4.1)."""
-    critic_lr: float = 3e-4
-    """Adam learning rate of the critics (§4.1)."""
-    tau: float = 0.005
-    """Soft target update rate (Eq. 13)."""
-    gamma: float = 0.99
-    """Discount factor (Eq. 11)."""
-    exploration_noise: float = 0.2
-    """Std of the Gaussian exploration noise on actions in [-1, 1] (§4.1 sigma, line 10)."""
-    target_noise: float = 0.2
-    """Std of the target-policy smoothing noise (Table 1 line 14); 0 disables it."""
-    target_noise_clip: float = 0.5
-    """Clip of the target-policy noise (Fujimoto et al.)."""
-    policy_delay: int = 2
-    """Critic updates per actor and target update (§4.1 "frequency of 2", line 16)."""
-    n_critics: int = 2
-    """Number of critics; the target uses their minimum (Eq. 11). DDPG: 1."""
-    batch_size: int = 256
-    """Minibatch size N per task (§4.1)."""
-    buffer_size: int = 100_000
-    """Replay capacity per task (§4.1)."""
-    learning_starts: int = 1000
-    """Env steps per task before the first update (warm-up); actions are uniform random,
-    or the initial policy plus noise when fine-tuning (``--init``)."""
-    bf16: bool = False
-    """Matmuls and activations in bf16 (each weight cast once per update); master
-    weights, gradients handed to Adam, Adam and losses stay fp32."""
-
-    compile: bool = False
-    """``torch.compile`` the two gradient functions (fuses the elementwise kernels; costs
-    ~30 s of compilation at start, see docs/performance.md)."""
-
-    def __post_init__(self) -> None:
-        self.hidden = tuple(int(h) for h in self.hidden)
-        if self.policy_delay < 1 or self.n_critics < 1 or self.batch_size < 1:
-            raise ValueError("policy_delay, n_critics and batch_size must be >= 1")
-        if not 0.0 < self.tau <= 1.0:
-            raise ValueError(f"tau must be in (0, 1], got {self.tau}")
-
-
-def ddpg_config(**overrides: Any) -> TD3Config:
-    """DDPG as TD3 parameters: actor every step, no target smoothing, one critic."""
-    base = TD3Config(policy_delay=1, target_noise=0.0, n_critics=1)
-    return replace(base, **overrides)
 
 
 def soft_update(target: list[torch.Tensor], online: list[torch.Tensor], tau: float) -> None:

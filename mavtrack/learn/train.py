@@ -9,7 +9,8 @@ bootstrapping. Each env step is followed by one update per task (after the warm-
 Per run folder ``runs/NAME``:
 
 - ``metrics.csv``: one row per episode and task (tracking metrics of
-  :mod:`mavtrack.metrics`, plus steps, updates, wall time and task-updates/s);
+  :mod:`mavtrack.metrics`, plus steps, updates, wall time and the loop's task-updates
+  per second of episode wall time, ``loop_updates_per_s``);
 - ``checkpoint.pt``: written atomically every ``checkpoint_every`` episodes and at the
   end, holding nets, optimisers, replay buffers, generator states and the config;
 - ``policy.pt``: the exported actor at the end (``mavtrack eval --policy``).
@@ -22,12 +23,11 @@ rows past it are dropped and those episodes rerun, none lost and none repeated.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import math
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -42,18 +42,21 @@ from mavtrack.learn.checkpoint import (
     atomic_save,
     load_file,
 )
+from mavtrack.learn.config import TrainConfig, make_agent_config
 from mavtrack.learn.export import export_policy, weights_from_file
+from mavtrack.learn.machine import free_cores, has_amx_bf16, pick_threads, usable_cores
 from mavtrack.learn.meta_td3 import MetaTD3, MetaTD3Config
 from mavtrack.learn.nets import ACT_DIM, OBS_DIM
-from mavtrack.learn.td3 import TD3, TD3Config, ddpg_config
+from mavtrack.learn.td3 import TD3, TD3Config
 from mavtrack.metrics import METRIC_KEYS, episode_metrics
 from mavtrack.vector_env import TrackingVectorEnv
 from sim.seeds import train_env_seeds
-from sim.tasks import TRAIN_TASKS, resolve_task
+from sim.tasks import resolve_task
+from sim.tracking import RewardParams
 
-ALGOS: tuple[str, ...] = ("ddpg", "td3", "meta-td3")
-SPEED_ONLY: frozenset[str] = frozenset({"compile"})
-"""Agent options a resumed run may change (they do not change the maths)."""
+SPEED_ONLY: frozenset[str] = frozenset({"compile", "bf16"})
+"""Agent options a resumed run may change (they change speed and rounding, not the
+algorithm)."""
 CHECKPOINT_NAME = "checkpoint.pt"
 POLICY_NAME = "policy.pt"
 METRICS_NAME = "metrics.csv"
@@ -67,64 +70,10 @@ METRIC_COLUMNS: tuple[str, ...] = (
     "updates",
     "episode_time_s",
     "wall_time_s",
-    "updates_per_s",
+    "loop_updates_per_s",
     "critic_loss",
     "actor_loss",
 )
-
-
-@dataclass
-class TrainConfig:
-    """One training run; ``mavtrack train`` builds it from its flags."""
-
-    algo: str = "td3"
-    """``ddpg``, ``td3`` or ``meta-td3``."""
-    tasks: tuple[str, ...] = ()
-    """Task names or .toml paths; default ``task1`` (TD3/DDPG), ``train-1..5`` (Meta-TD3)."""
-    episodes: int = 100
-    """Episodes to train (Meta-TD3: rounds of one episode on every task; docs/algorithm.md)."""
-    seed: int = 0
-    """Seeds net init, noise, replay sampling and env episodes."""
-    out: str = "runs/default"
-    """Run folder."""
-    max_steps: int = 400
-    """Steps per episode (§4.1: 400)."""
-    checkpoint_every: int = 10
-    """Episodes between checkpoints (one is also written at the end)."""
-    threads: int = 1
-    """torch intra-op threads (1 measured fastest on 2 cores; docs/performance.md)."""
-    init: str | None = None
-    """Checkpoint or policy file to start the nets from (fine-tuning)."""
-    agent: dict[str, Any] = field(default_factory=dict)
-    """Overrides of the algorithm's config (:class:`TD3Config` / :class:`MetaTD3Config`)."""
-    num_seeds: int = 1
-    """TD3/DDPG: train this many independent agents (own init, noise, replay and env
-    episodes) as one stacked ensemble; ``metrics.csv`` has one row per ``member``."""
-
-    def __post_init__(self) -> None:
-        if self.algo not in ALGOS:
-            raise ValueError(f"unknown algo {self.algo!r}; choose from {', '.join(ALGOS)}")
-        if not self.tasks:
-            self.tasks = tuple(TRAIN_TASKS) if self.algo == "meta-td3" else ("task1",)
-        self.tasks = tuple(self.tasks)
-        if self.algo != "meta-td3" and len(self.tasks) != 1:
-            raise ValueError(f"{self.algo} trains on one task, got {len(self.tasks)}")
-        if self.num_seeds < 1 or (self.algo == "meta-td3" and self.num_seeds != 1):
-            raise ValueError("num_seeds must be >= 1, and 1 for meta-td3")
-        if self.episodes < 0 or self.max_steps < 1 or self.checkpoint_every < 1:
-            raise ValueError("episodes >= 0, max_steps >= 1 and checkpoint_every >= 1 needed")
-
-
-def make_agent_config(algo: str, overrides: dict[str, Any]) -> TD3Config:
-    """The algorithm's config with ``overrides`` (unknown keys raise ValueError)."""
-    cls = MetaTD3Config if algo == "meta-td3" else TD3Config
-    known = {f.name for f in dataclasses.fields(cls)}
-    bad = sorted(set(overrides) - known)
-    if bad:
-        raise ValueError(f"unknown {algo} option(s): {', '.join(bad)}")
-    if algo == "ddpg":
-        return ddpg_config(**overrides)
-    return cls(**overrides)
 
 
 def make_agent(algo: str, config: TD3Config, members: int, seed: int) -> TD3 | MetaTD3:
@@ -172,7 +121,14 @@ class Trainer:
         self.buffer = MultiTaskReplayBuffer(
             self.n_tasks, ac.buffer_size, OBS_DIM, ACT_DIM, seed=c.seed
         )
-        self.env = TrackingVectorEnv(tasks=self.tasks, max_steps=c.max_steps)
+        self.env = TrackingVectorEnv(
+            tasks=self.tasks,
+            max_steps=c.max_steps,
+            reward_params=RewardParams(band_mode=c.band_mode),
+        )
+        self.free_cores = free_cores()
+        bf16 = bool(self.agent_config.bf16)
+        self.threads = c.threads or pick_threads(self.n_tasks, bf16, self.free_cores)
         self.episodes_done = 0
         self.env_steps = 0
         self.wall_time_s = 0.0
@@ -189,6 +145,16 @@ class Trainer:
                 self._init_from(c.init)
 
     # ---- setup ------------------------------------------------------------------------------
+    def speed_choices(self) -> str:
+        """The speed choices made for this machine, as ``mavtrack train`` prints them."""
+        c, bf16 = self.config, bool(self.agent_config.bf16)
+        why = "AMX-BF16 found" if has_amx_bf16() else "no AMX-BF16"
+        bf16_text = f"bf16 {'on' if bf16 else 'off'}"
+        if "bf16" not in c.agent:
+            bf16_text += f" ({why})"
+        how = "--threads" if c.threads else f"{self.free_cores:.1f} of {usable_cores()} cores free"
+        return f"{bf16_text}; {self.threads} torch thread(s) ({how})"
+
     def _init_from(self, path: str) -> None:
         """Fine-tuning: TD3/DDPG nets start from a checkpoint's (meta-)policy."""
         if self.config.algo == "meta-td3":
@@ -219,8 +185,8 @@ class Trainer:
         obj = load_file(self.ckpt_path, expect=CHECKPOINT_FORMAT)
         saved = obj["train_config"]
         mine = self._checkpoint_config()
-        saved = {"num_seeds": 1, **saved}  # files from before num_seeds
-        for key in ("algo", "tasks", "seed", "max_steps", "num_seeds"):
+        saved = {"num_seeds": 1, "band_mode": "band", **saved}  # files from before them
+        for key in ("algo", "tasks", "seed", "max_steps", "num_seeds", "band_mode"):
             if saved.get(key) != mine[key]:
                 raise CheckpointError(
                     f"{self.ckpt_path}: cannot resume: {key} is {saved.get(key)!r} in the "
@@ -323,7 +289,7 @@ class Trainer:
                     "updates": updates // self.n_tasks,
                     "episode_time_s": elapsed,
                     "wall_time_s": self.wall_time_s,
-                    "updates_per_s": updates / elapsed if updates else 0.0,
+                    "loop_updates_per_s": updates / elapsed if updates else 0.0,
                     "critic_loss": losses.get("critic_loss"),
                     "actor_loss": losses.get("actor_loss"),
                 }
@@ -350,7 +316,7 @@ class Trainer:
         (tests use it to interrupt a run).
         """
         c = self.config
-        torch.set_num_threads(max(1, c.threads))
+        torch.set_num_threads(self.threads)
         self.out.mkdir(parents=True, exist_ok=True)
         bar = _Bar(c, self.episodes_done) if progress else None
         try:
@@ -395,7 +361,7 @@ class _Bar:
     def update(self, done: int, rows: list[dict[str, Any]]) -> None:
         ret = float(np.mean([r["return"] for r in rows]))
         dist = float(np.mean([r["final_distance"] for r in rows]))
-        ups = rows[0]["updates_per_s"]
+        ups = rows[0]["loop_updates_per_s"]
         self.progress.update(
             self.task, completed=done, ret=f"{ret:8.1f}", dist=f"{dist:6.0f} m", ups=f"{ups:5.0f}"
         )
