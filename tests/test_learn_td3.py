@@ -1,4 +1,5 @@
-"""TD3 / DDPG: hand-written gradients vs autograd, the Eq. 11 target, a full update."""
+"""TD3 / DDPG: hand-written gradients vs autograd of the written-out losses (Eqs. 10-12,
+including their 2/N and -1/N scales), the Eq. 11 target, whole updates."""
 
 from __future__ import annotations
 
@@ -9,10 +10,16 @@ import pytest
 import torch
 
 from mavtrack.learn.buffers import ReplayBatch
+from mavtrack.learn.config import TD3Config, ddpg_config
 from mavtrack.learn.nets import Actor, Critic, mlp_backward, mlp_forward_cached
 from mavtrack.learn.optim import FusedAdam
-from mavtrack.learn.config import TD3Config, ddpg_config
-from mavtrack.learn.td3 import TD3, target_policy_smoothing, td_target
+from mavtrack.learn.td3 import (
+    TD3,
+    actor_gradients,
+    critic_gradients,
+    target_policy_smoothing,
+    td_target,
+)
 
 
 def _autograd_params(net: torch.nn.Module) -> list[torch.Tensor]:
@@ -79,10 +86,79 @@ def _batch(agents: int, n: int, seed: int = 0, terminated: bool = False) -> Repl
     )
 
 
+def _ref_mlp(x: torch.Tensor, params: list[torch.Tensor], tanh_out: bool = False) -> torch.Tensor:
+    """A plain ReLU MLP over stacked [E, in, out] weights, written independently of nets.py."""
+    for k in range(0, len(params), 2):
+        x = x @ params[k] + params[k + 1]
+        if k + 2 < len(params):
+            x = torch.relu(x)
+    return torch.tanh(x) if tanh_out else x
+
+
+def _leaves(net: torch.nn.Module) -> list[torch.Tensor]:
+    return [p.detach().double().requires_grad_(True) for p in net.flat_params()]
+
+
+@pytest.mark.parametrize("n_critics", [2, 1])
+def test_critic_gradients_are_autograd_of_eq12(n_critics: int) -> None:
+    """dL/dtheta of L = sum_agents 1/N sum_j sum_i (y_j - Q_theta_i(s_j, a_j))^2 (Eq. 12),
+    y_j = r_j + gamma (1 - d_j) min_i Q_hat_i(s'_j, a~_j) (Eq. 11, line 14)."""
+    e, n, gamma, clip = 2, 8, 0.9, 0.5
+    agent = TD3(TD3Config(hidden=(16, 16), n_critics=n_critics, bf16=False), agents=e, seed=5)
+    batch = _batch(e, n, seed=1)
+    batch = batch._replace(terminated=(torch.arange(n) % 3 == 0).float().expand(e, n))
+    eps = torch.randn(e, n, 2, generator=torch.Generator().manual_seed(2)) * 0.4
+    grads, td_error = critic_gradients(
+        agent.actor_target.flat_params(),
+        agent.critic_target.flat_params(),
+        agent.critic.flat_params(),
+        batch,
+        eps,
+        gamma,
+        clip,
+        n_critics,
+        torch.float32,
+    )
+    s, a, r, s2, d = (t.double() for t in batch)
+    actor_t, critic_t, critic = (
+        _leaves(agent.actor_target),
+        _leaves(agent.critic_target),
+        _leaves(agent.critic),
+    )
+    a_tilde = (_ref_mlp(s2, actor_t, True) + eps.double().clamp(-clip, clip)).clamp(-1, 1)
+    q_hat = _ref_mlp(torch.cat([s2, a_tilde], -1).repeat(n_critics, 1, 1), critic_t)
+    y = (r + gamma * (1 - d) * q_hat.view(n_critics, e, n).amin(0)).detach()
+    q = _ref_mlp(torch.cat([s, a], -1).repeat(n_critics, 1, 1), critic).view(n_critics, e, n)
+    loss = sum((1 / n) * ((y - q[i]) ** 2).sum() for i in range(n_critics))
+    ref = torch.autograd.grad(loss, critic)
+    torch.testing.assert_close(td_error.double(), (q - y).detach(), rtol=1e-5, atol=1e-5)
+    for mine, theirs in zip(grads, ref, strict=True):
+        torch.testing.assert_close(mine.double(), theirs, rtol=1e-4, atol=1e-6)
+
+
+def test_actor_gradients_are_autograd_of_eq10() -> None:
+    """dJ/dphi of -J = sum_agents -1/N sum_j Q_theta_1(s_j, pi_phi(s_j)) (Eq. 10), through
+    Q_theta_1 only, with the critic weights held fixed."""
+    e, n = 3, 8
+    agent = TD3(TD3Config(hidden=(16, 16), bf16=False), agents=e, seed=6)
+    s = _batch(e, n, seed=4).obs
+    grads, q1_pi = actor_gradients(
+        agent.actor.flat_params(), agent.critic.flat_params(), s, torch.float32
+    )
+    actor = _leaves(agent.actor)
+    q1_w = [p[:e].detach().double() for p in agent.critic.flat_params()]  # Q_theta_1 of each
+    q1 = _ref_mlp(torch.cat([s.double(), _ref_mlp(s.double(), actor, True)], -1), q1_w)
+    neg_j = -(1 / n) * q1.sum()
+    ref = torch.autograd.grad(neg_j, actor)
+    torch.testing.assert_close(q1_pi.double(), q1.squeeze(-1).detach(), rtol=1e-5, atol=1e-5)
+    for mine, theirs in zip(grads, ref, strict=True):
+        torch.testing.assert_close(mine.double(), theirs, rtol=1e-4, atol=1e-6)
+
+
 @pytest.mark.parametrize("algo", ["td3", "ddpg"])
 def test_update_matches_autograd_reference(algo: str) -> None:
     """Two updates (critic, then critic + actor + soft update) against an autograd TD3."""
-    base = dict(hidden=(16, 16), batch_size=8)
+    base = dict(hidden=(16, 16), batch_size=8, bf16=False)
     cfg = ddpg_config(**base) if algo == "ddpg" else TD3Config(**base)
     agent = TD3(cfg, agents=2, seed=3)
     actor, critic = _autograd_params(agent.actor), _autograd_params(agent.critic)
@@ -166,7 +242,7 @@ def test_compiled_update_matches_eager() -> None:
     """``compile=True`` runs the same maths (Inductor may reorder float sums)."""
     b = _batch(2, 16)
     agents = {
-        c: TD3(TD3Config(hidden=(16, 16), batch_size=16, compile=c), agents=2)
+        c: TD3(TD3Config(hidden=(16, 16), batch_size=16, compile=c, bf16=False), agents=2)
         for c in (False, True)
     }
     for _ in range(2):

@@ -192,11 +192,15 @@ def test_kill_and_resume_subprocess(tmp_path: Path) -> None:
         "batch_size=8",
     ]
     proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.time() + 60
-    while time.time() < deadline:
-        if (out / "metrics.csv").exists() and len(_rows(out)) >= 8:
+    # The kill follows the run's own progress: once metrics.csv holds 8 rows and its last
+    # row is past the last checkpoint (every 3 episodes), however long that takes.
+    while True:
+        rows = len(_rows(out)) if (out / "metrics.csv").exists() else 0
+        if rows >= 8 and rows % 3 != 0:
             break
-        time.sleep(0.05)
+        if proc.poll() is not None:
+            pytest.fail(f"train exited before the kill: {proc.stderr.read().decode()}")
+        time.sleep(0.01)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     killed_at = len(_rows(out))
@@ -222,3 +226,50 @@ def test_stacked_seeds_are_independent_members(tmp_path: Path) -> None:
     w = t.agent.actor.flat_params()[0]
     assert not torch.equal(w[0], w[1])
     assert policy_from_file(tmp_path / "s" / "policy.pt").actor.members == 1
+
+
+def test_train_takes_evals_reward_options(tmp_path: Path) -> None:
+    """``band_mode`` reaches the training env (and the checkpoint): with Eq. 8 read
+    literally, the band between D and L (where train-1 starts) is penalised."""
+    returns = {}
+    for mode in ("band", "eq8"):
+        cfg = _config(tmp_path / mode, episodes=1, band_mode=mode, agent=dict(learning_starts=99))
+        t = Trainer(cfg)
+        assert t.env.reward_params.band_mode == mode
+        t.run()
+        returns[mode] = float(_rows(tmp_path / mode)[0]["return"])
+    # same seed, same random warm-up actions, same trajectory: only r_e differs
+    assert returns["eq8"] < returns["band"] - 10, returns
+    with pytest.raises(CheckpointError, match="band_mode"):
+        Trainer(_config(tmp_path / "eq8", episodes=2, band_mode="band"), resume=True)
+    with pytest.raises(ValueError, match="band_mode"):
+        _config(tmp_path / "x", band_mode="nope")
+
+
+def test_cli_flags_are_generated_from_the_configs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import dataclasses
+
+    from mavtrack.cli import build_parser
+    from mavtrack.learn.config import MetaTD3Config, TD3Config
+
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["train", "--help"])
+    help_text = " ".join(capsys.readouterr().out.split())
+    for f in dataclasses.fields(MetaTD3Config):
+        assert "--" + f.name.replace("_", "-") in help_text, f.name
+    assert f"(default: {TD3Config.batch_size})" in help_text
+    out = tmp_path / "g"
+    argv = ["train", "--out", str(out), "--episodes", "1", "--max-steps", "20", "--no-progress"]
+    argv += ["--hidden", "16,16", "--batch-size", "8", "--learning-starts", "5", "--no-bf16"]
+    argv += ["--band-mode", "eq8", "--threads", "1"]
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "bf16 off; 1 torch thread(s) (--threads)" in printed
+    saved = torch.load(out / "checkpoint.pt", weights_only=True)
+    agent = saved["agent_config"]
+    assert (agent["hidden"], agent["batch_size"], agent["learning_starts"]) == ((16, 16), 8, 5)
+    assert agent["bf16"] is False and saved["train_config"]["band_mode"] == "eq8"
+    assert main(["train", "--beta", "0.5", "--out", str(tmp_path / "b")]) == 2
+    assert "--beta applies to --algo meta-td3 only" in capsys.readouterr().err

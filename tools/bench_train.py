@@ -1,24 +1,46 @@
 #!/usr/bin/env python
-"""Training speed, side by side in one run: ours vs Stable-Baselines3, batched vs sequential.
+"""Training speed: ``mavtrack train`` end to end against Stable-Baselines3, and the update.
 
-Every row times env steps *with* their updates (one update per task per env step, after
-a warm-up), on the same env (``mavtrack/Tracking-v0``), nets ([256, 256] actor and twin
-critics) and batch (256). A row is the median over ``--chunks`` chunks of ``--steps``
-env steps. Rates are task-updates/s: for Meta-TD3 one env step updates all 5 tasks.
+Sections (``--sections``; default ``e2e,update``):
 
-Columns: updates/s; ratio to the best SB3 row; and the fraction of the GEMM ceiling,
-i.e. measured / (GEMM GFLOP/s / FLOP per update), with the GEMM rate measured here for a
-256 x 256 x 256 product (single task), or E of them in one ``baddbmm`` (E stacked),
-in fp32 and bf16.
+``e2e``
+    Whole processes, interleaved (one of each row per round, ``--repeats`` rounds),
+    wall time from start to exit; medians and the ratio to SB3.
 
-    python tools/bench_train.py              # about 7 minutes on 2 cores
-    python tools/bench_train.py --quick      # fewer chunks
+    - ``mavtrack train --algo td3 --task task1 --episodes 20 --seed 0`` at its defaults
+      against ``TD3("MlpPolicy", gym.make("mavtrack/Tracking-v0", task="task1"), <the
+      paper's hyper-parameters>).learn(8000)`` (SB3 2.9, its default threads): 8000 env
+      steps each and 7000 updates each (``learning_starts`` 1000 for both).
+    - ``mavtrack train --algo meta-td3 --episodes K --seed 0`` (5 tasks x K x 400 env
+      steps, 5 x (K x 400 - 1000) task-updates) against SB3 TD3 on task1 doing the same
+      number of env steps (``learn(5 x K x 400)``) and the same number of updates
+      (``learning_starts`` 5000).
+    - The same ``mavtrack train`` command with the update done by autograd (critic
+      weights detached in the actor step) and ``torch.optim.Adam(fused=True)``: the
+      library against the hand-written backward and ``FusedAdam``.
+
+``update``
+    Milliseconds per update of the paper's nets (batch 256) on a fixed batch, for one
+    agent and five stacked, fp32 and bf16, at one thread: ours (hand-written backward,
+    ``FusedAdam``), ours with ``torch.optim.Adam(fused=True)``, and autograd with
+    ``torch.optim.Adam(fused=True)``. Medians of interleaved chunks.
+
+``loop``
+    The older in-process table: task-updates/s of the training loop in chunks of env
+    steps, ours against SB3 at 1 and 2 threads, batched against sequential.
+
+    python tools/bench_train.py             # e2e + update, about 10 minutes on 2 idle cores
+    python tools/bench_train.py --quick     # shorter runs, about 4 minutes
+    python tools/bench_train.py --sections loop
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -28,17 +50,301 @@ import numpy as np
 import torch
 
 import mavtrack  # noqa: F401  (registers the env)
-from mavtrack.learn.buffers import MultiTaskReplayBuffer
-from mavtrack.learn.nets import ACT_DIM, OBS_DIM
-from mavtrack.learn.td3 import TD3, TD3Config
-from mavtrack.learn.train import TrainConfig, Trainer
+from mavtrack.learn.buffers import MultiTaskReplayBuffer, ReplayBatch
+from mavtrack.learn.config import TD3Config, TrainConfig
+from mavtrack.learn.nets import ACT_DIM, OBS_DIM, cast, critic_input, mlp_forward
+from mavtrack.learn.td3 import TD3, target_policy_smoothing, td_target
+from mavtrack.learn.train import Trainer
 from mavtrack.vector_env import TrackingVectorEnv
 from sim.tasks import TRAIN_TASKS
 
 HIDDEN = 256
 BATCH = 256
+WARMUP = 1000
+"""``learning_starts`` per task, ours' default (TD3Config) and given to SB3."""
 
 
+# ---- the library update: autograd + torch.optim.Adam(fused=True) -----------------------
+def autograd_update(self: TD3, batch: ReplayBatch) -> None:
+    """:meth:`TD3.update` by autograd and ``torch.optim.Adam(fused=True)``: the same
+    losses (Eq. 12; Eq. 10 through Q_theta_1 with the critic weights detached)."""
+    c = self.config
+    if not hasattr(self, "_lib_opts"):
+        for p in self._online:
+            p.requires_grad_(True)
+        self._lib_opts = (
+            torch.optim.Adam(self.critic.flat_params(), lr=c.critic_lr, fused=True),
+            torch.optim.Adam(self.actor.flat_params(), lr=c.actor_lr, fused=True),
+        )
+    critic_opt, actor_opt = self._lib_opts
+    s, a, r, s_next, terminated = batch
+    n_agents, n = s.shape[0], s.shape[1]
+    dt = self.dtype
+    with torch.no_grad():
+        eps = torch.randn((n_agents, n, ACT_DIM), generator=self.generator) * c.target_noise
+        next_a = mlp_forward(s_next, cast(self.actor_target.flat_params(), dt), tanh_out=True)
+        next_a = target_policy_smoothing(next_a, eps, c.target_noise_clip)
+        x_next = critic_input(s_next, next_a, c.n_critics)
+        q_next = mlp_forward(x_next, cast(self.critic_target.flat_params(), dt))
+        y = td_target(r, terminated, q_next.view(c.n_critics, n_agents, n), c.gamma)
+    critic_w = self.critic.flat_params()
+    q = mlp_forward(critic_input(s, a, c.n_critics), cast(critic_w, dt))
+    critic_loss = (q.view(c.n_critics, n_agents, n) - y).square().mean(-1).sum()
+    critic_opt.zero_grad(set_to_none=True)
+    critic_loss.backward()
+    critic_opt.step()
+    self.n_updates += 1
+    if self.n_updates % c.policy_delay != 0:
+        return
+    pi = mlp_forward(s, cast(self.actor.flat_params(), dt), tanh_out=True)
+    q1_w = [p[:n_agents].detach() for p in critic_w]
+    q1 = mlp_forward(torch.cat([s, pi], dim=-1), cast(q1_w, dt))
+    actor_opt.zero_grad(set_to_none=True)
+    (-q1.mean(dim=1).sum()).backward()
+    actor_opt.step()
+    with torch.no_grad():
+        torch._foreach_lerp_(self._target, self._online, c.tau)
+
+
+class _LibAdam:
+    """``torch.optim.Adam(fused=True)`` behind :class:`FusedAdam`'s ``step(grads)``."""
+
+    def __init__(self, params: list[torch.Tensor], lr: float) -> None:
+        self.params = params
+        for p in params:
+            p.requires_grad_(True)
+        self.opt = torch.optim.Adam(params, lr=lr, fused=True)
+
+    def step(self, grads: list[torch.Tensor]) -> None:
+        for p, g in zip(self.params, grads, strict=True):
+            p.grad = g
+        self.opt.step()
+
+
+def use_autograd() -> None:
+    """Make every TD3 (and so Meta-TD3's inner TD3) update by autograd from now on."""
+    from mavtrack.learn.meta_td3 import MetaTD3
+
+    TD3.update = autograd_update  # type: ignore[method-assign]
+    MetaTD3.reset_task_nets = torch.no_grad()(MetaTD3.reset_task_nets)  # type: ignore[method-assign]
+
+
+# ---- e2e: whole processes ------------------------------------------------------------------
+SB3_SCRIPT = """
+import sys
+import gymnasium as gym
+import numpy as np
+import mavtrack  # registers mavtrack/Tracking-v0
+from stable_baselines3 import TD3
+from stable_baselines3.common.noise import NormalActionNoise
+import torch
+steps, starts, threads = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+if threads != "default":
+    torch.set_num_threads(int(threads))
+model = TD3(
+    "MlpPolicy",
+    gym.make("mavtrack/Tracking-v0", task="task1"),
+    learning_rate=3e-4,
+    buffer_size=100_000,
+    learning_starts=starts,
+    batch_size=256,
+    tau=0.005,
+    gamma=0.99,
+    train_freq=1,
+    gradient_steps=1,
+    action_noise=NormalActionNoise(np.zeros(2), 0.2 * np.ones(2)),
+    policy_delay=2,
+    target_policy_noise=0.2,
+    target_noise_clip=0.5,
+    policy_kwargs={"net_arch": [256, 256]},
+    seed=0,
+    device="cpu",
+)
+model.learn(total_timesteps=steps)
+"""
+"""SB3 2.9 TD3 with the paper's hyper-parameters (§4.1), the rest SB3's defaults."""
+
+AUTOGRAD_MAIN = (
+    "import sys; sys.argv[0] = 'mavtrack'; import bench_train; bench_train.use_autograd(); "
+    "from mavtrack.cli import main; sys.exit(main(sys.argv[1:]))"
+)
+
+
+def e2e_rows(
+    td3_episodes: int, meta_episodes: int, sb3_threads: list[str]
+) -> list[list[tuple[str, list[str]]]]:
+    """Two blocks (td3, meta-td3) of (name, argv) whole-process rows, SB3 rows first;
+    ``{out}`` is replaced by a fresh folder."""
+    py = sys.executable
+    ours = [py, "-m", "mavtrack", "train"]
+    lib = [py, "-c", AUTOGRAD_MAIN, "train"]
+    td3 = ["--algo", "td3", "--task", "task1", "--episodes", str(td3_episodes), "--seed", "0"]
+    meta = ["--algo", "meta-td3", "--episodes", str(meta_episodes), "--seed", "0"]
+    td3_steps, meta_steps = 400 * td3_episodes, 5 * 400 * meta_episodes
+    sb3 = [py, "-c", SB3_SCRIPT]
+
+    def sb3_rows(steps: int, starts: int) -> list[tuple[str, list[str]]]:
+        return [
+            (f"SB3 TD3 learn({steps}), {th} threads", [*sb3, str(steps), str(starts), th])
+            for th in sb3_threads
+        ]
+
+    return [
+        [
+            *sb3_rows(td3_steps, WARMUP),
+            (
+                f"mavtrack train --algo td3 --episodes {td3_episodes}",
+                [*ours, *td3, "--out", "{out}"],
+            ),
+            ("  same, autograd + Adam(fused)", [*lib, *td3, "--out", "{out}"]),
+        ],
+        [
+            *sb3_rows(meta_steps, 5 * WARMUP),
+            (
+                f"mavtrack train --algo meta-td3 --episodes {meta_episodes}",
+                [*ours, *meta, "--out", "{out}"],
+            ),
+            ("  same, autograd + Adam(fused)", [*lib, *meta, "--out", "{out}"]),
+        ],
+    ]
+
+
+def run_e2e(td3_episodes: int, meta_episodes: int, repeats: int, sb3_threads: list[str]) -> None:
+    blocks = e2e_rows(td3_episodes, meta_episodes, sb3_threads)
+    rows = [r for b in blocks for r in b]
+    times: list[list[float]] = [[] for _ in rows]
+    choices: dict[int, str] = {}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), *sys.path])}
+    print(f"e2e: {len(rows)} whole processes per round, {repeats} rounds", flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in range(repeats):
+            for i, (name, argv) in enumerate(rows):
+                out = str(Path(tmp) / f"r{k}-{i}")
+                cmd = [a.replace("{out}", out) for a in argv]
+                t = time.perf_counter()
+                done = subprocess.run(cmd, capture_output=True, text=True, env=env)
+                dt = time.perf_counter() - t
+                if done.returncode != 0:
+                    raise SystemExit(f"{name} failed:\n{done.stderr[-2000:]}")
+                for line in done.stdout.splitlines():
+                    if line.startswith("mavtrack train:"):
+                        choices[i] = line.split("; ", 1)[1]
+                times[i].append(dt)
+                print(f"  round {k + 1}: {name:32s} {dt:6.1f} s", flush=True)
+    print()
+    print("| run (whole process) | median s | runs (s) | x SB3 |")
+    print("|---|---|---|---|")
+    print("x SB3: the fastest SB3 row of the block (median) over this row's median.")
+    first = 0
+    for block in blocks:
+        idx = range(first, first + len(block))
+        sb3 = min(statistics.median(times[i]) for i in idx if rows[i][0].startswith("SB3"))
+        for i in idx:
+            med = statistics.median(times[i])
+            runs = ", ".join(f"{t:.1f}" for t in times[i])
+            print(f"| {rows[i][0]} | {med:.1f} | {runs} | {sb3 / med:.2f} |")
+        first += len(block)
+    for i, text in sorted(choices.items()):
+        print(f"{rows[i][0].strip()}: {text}")
+
+
+# ---- update: ms per update, hand-written vs library ------------------------------------------
+def fixed_batch(agents: int) -> ReplayBatch:
+    g = torch.Generator().manual_seed(0)
+    return ReplayBatch(
+        torch.rand(agents, BATCH, OBS_DIM, generator=g) * 2 - 1,
+        torch.rand(agents, BATCH, ACT_DIM, generator=g) * 2 - 1,
+        torch.randn(agents, BATCH, generator=g),
+        torch.rand(agents, BATCH, OBS_DIM, generator=g) * 2 - 1,
+        torch.zeros(agents, BATCH),
+    )
+
+
+UPDATE_VARIANTS = (
+    "ours: hand-written backward + FusedAdam",
+    "hand-written backward + Adam(fused=True)",
+    "autograd + Adam(fused=True)",
+)
+
+
+def make_update_variant(name: str, cfg: TD3Config, agents: int) -> Callable[[ReplayBatch], None]:
+    agent = TD3(cfg, agents=agents)
+    if name.startswith("hand-written"):
+        agent.actor_opt = _LibAdam(agent.actor.flat_params(), cfg.actor_lr)  # type: ignore[assignment]
+        agent.critic_opt = _LibAdam(agent.critic.flat_params(), cfg.critic_lr)  # type: ignore[assignment]
+    if name.startswith("autograd"):
+        return lambda b: autograd_update(agent, b)
+    return agent.update
+
+
+def run_updates(chunks: int, reps: int) -> None:
+    torch.set_num_threads(1)
+    print(f"update: ms per update at 1 thread, median of {chunks} interleaved chunks of {reps}")
+    print("| agents | dtype | " + " | ".join(UPDATE_VARIANTS) + " |")
+    print("|---|---|" + "---|" * len(UPDATE_VARIANTS))
+    for agents in (1, 5):
+        batch = fixed_batch(agents)
+        for bf16 in (False, True):
+            cfg = TD3Config(bf16=bf16)
+            fns = [make_update_variant(v, cfg, agents) for v in UPDATE_VARIANTS]
+            ms: list[list[float]] = [[] for _ in fns]
+            for fn in fns:
+                for _ in range(10):
+                    fn(batch)
+            for _ in range(chunks):
+                for i, fn in enumerate(fns):
+                    t = time.perf_counter()
+                    for _ in range(reps):
+                        fn(batch)
+                    ms[i].append((time.perf_counter() - t) / reps * 1e3)
+            med = [statistics.median(m) for m in ms]
+            cells = " | ".join(f"{m:.2f} ({m / med[0]:.2f})" for m in med)
+            print(f"| {agents} | {'bf16' if bf16 else 'fp32'} | {cells} |", flush=True)
+
+
+# ---- bf16: does it hurt learning? --------------------------------------------------------------
+def run_bf16_learning(seeds: list[int], episodes: int) -> None:
+    """TD3 on train-1 (100-step episodes, learning_starts 200) in fp32 and in bf16 per
+    seed, then a deterministic evaluation (10 episodes, seeds 500-509)."""
+    from mavtrack.evaluate import evaluate
+    from mavtrack.learn.export import policy_from_file
+
+    torch.set_num_threads(1)
+    print(f"bf16 learning check: TD3 on train-1, {episodes} episodes of 100 steps, 1 thread")
+    print("| seed | fp32 eval return | bf16 eval return | fp32 s | bf16 s |")
+    print("|---|---|---|---|---|")
+    means: dict[bool, list[float]] = {False: [], True: []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for seed in seeds:
+            cells = []
+            secs = []
+            for bf16 in (False, True):
+                out = Path(tmp) / f"s{seed}-{bf16}"
+                cfg = TrainConfig(
+                    tasks=("train-1",),
+                    episodes=episodes,
+                    max_steps=100,
+                    seed=seed,
+                    out=str(out),
+                    threads=1,
+                    checkpoint_every=10**6,
+                    agent={"bf16": bf16, "learning_starts": 200},
+                )
+                t = time.perf_counter()
+                Trainer(cfg).run()
+                secs.append(time.perf_counter() - t)
+                pol = policy_from_file(out / "policy.pt")
+                ret = evaluate(pol, "train-1", episodes=10, seed=500, steps=100)
+                means[bf16].append(ret.summary["mean_return"])
+                cells.append(f"{ret.summary['mean_return']:.1f}")
+            print(
+                f"| {seed} | {cells[0]} | {cells[1]} | {secs[0]:.0f} | {secs[1]:.0f} |", flush=True
+            )
+    m32, m16 = statistics.mean(means[False]), statistics.mean(means[True])
+    print(f"| mean | {m32:.1f} | {m16:.1f} | | |")
+
+
+# ---- loop: the older in-process table ---------------------------------------------------------
 def update_flops(hidden: int = HIDDEN, batch: int = BATCH, policy_delay: int = 2) -> float:
     """FLOP of one TD3 update of one agent (matmuls only).
 
@@ -121,7 +427,7 @@ def trainer_runner(
     trainer = Trainer(cfg)
     while trainer.env_steps < warmup + steps:
         trainer.run_episode()
-    return lambda: trainer.run_episode()[0]["updates_per_s"]
+    return lambda: trainer.run_episode()[0]["loop_updates_per_s"]
 
 
 # ---- five agents: a Python loop of five networks vs one stacked ensemble ------------------
@@ -203,16 +509,7 @@ def make_runner(name: str, dtype: str, steps: int, warmup: int, tmp: str) -> Run
     return five_runner(name.startswith("5 seeds"), bf16, steps, warmup)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--steps", type=int, default=80, help="env steps per chunk")
-    ap.add_argument("--chunks", type=int, default=5, help="chunks per row (median)")
-    ap.add_argument("--warmup", type=int, default=300, help="env steps before timing")
-    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--quick", action="store_true", help="3 chunks of 60 steps")
-    args = ap.parse_args()
-    if args.quick:
-        args.steps, args.chunks = 60, 3
+def run_loop(args: argparse.Namespace) -> None:
     s, k, w = args.steps, args.chunks, args.warmup
     flops = update_flops()
     print(
@@ -268,6 +565,44 @@ def main() -> None:
                 f"| {name:28s} | {thr:>3s} | {dt:5s} | {rate:5.0f} | {rate / sb3:5.2f} "
                 f"| {f32:12.0%} | {b16:12.0%} |"
             )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument(
+        "--sections", default="e2e,update", help="comma-separated: e2e,update,bf16,loop"
+    )
+    ap.add_argument("--quick", action="store_true", help="shorter runs (about 4 minutes)")
+    ap.add_argument("--repeats", type=int, default=3, help="e2e rounds (median)")
+    ap.add_argument("--td3-episodes", type=int, default=20, help="e2e: episodes of td3")
+    ap.add_argument("--meta-episodes", type=int, default=4, help="e2e: episodes of meta-td3")
+    ap.add_argument(
+        "--sb3-threads",
+        nargs="+",
+        default=["default"],
+        help="e2e: SB3 rows at these torch thread counts ('default': torch's choice)",
+    )
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="bf16: seeds")
+    ap.add_argument("--bf16-episodes", type=int, default=40, help="bf16: training episodes")
+    ap.add_argument("--steps", type=int, default=80, help="loop: env steps per chunk")
+    ap.add_argument("--chunks", type=int, default=5, help="update/loop: chunks (median)")
+    ap.add_argument("--warmup", type=int, default=300, help="loop: env steps before timing")
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2], help="loop: threads")
+    args = ap.parse_args()
+    reps = 30
+    if args.quick:
+        args.td3_episodes, args.meta_episodes = 6, 3
+        args.steps, args.chunks, reps = 60, 3, 15
+    sections = args.sections.split(",")
+    print(f"torch {torch.__version__}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}")
+    if "e2e" in sections:
+        run_e2e(args.td3_episodes, args.meta_episodes, args.repeats, args.sb3_threads)
+    if "update" in sections:
+        run_updates(args.chunks, reps)
+    if "bf16" in sections:
+        run_bf16_learning(args.seeds, args.bf16_episodes)
+    if "loop" in sections:
+        run_loop(args)
 
 
 if __name__ == "__main__":

@@ -150,10 +150,12 @@ class EnsembleMLP(nn.Module):
             for i, o in zip(self.sizes[:-1], self.sizes[1:], strict=True)
         )
         self.requires_grad_(False)
+        self._flat = [t for layer in self.layers for t in (layer.weight, layer.bias)]
 
     def flat_params(self) -> list[torch.Tensor]:
-        """``[W1, b1, W2, b2, ...]`` in layer order (the fp32 master weights)."""
-        return [t for layer in self.layers for t in (layer.weight, layer.bias)]
+        """``[W1, b1, W2, b2, ...]`` in layer order (the fp32 master weights, updated in
+        place; the list is built once, not per call)."""
+        return list(self._flat)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return mlp_forward(x, self.flat_params(), self.tanh_out)
