@@ -20,8 +20,8 @@ Sections (``--sections``; default ``e2e,update``):
       library against the hand-written backward and ``FusedAdam``.
 
 ``update``
-    Milliseconds per update of the paper's nets (batch 256) on a fixed batch, for one
-    agent and five stacked, fp32 and bf16, at one thread: ours (hand-written backward,
+    CPU milliseconds (process time) per update of the paper's nets (batch 256) on a
+    fixed batch, for one agent and five stacked, fp32 and bf16, at one thread: ours (hand-written backward,
     ``FusedAdam``), ours with ``torch.optim.Adam(fused=True)``, and autograd with
     ``torch.optim.Adam(fused=True)``. Medians of interleaved chunks.
 
@@ -213,6 +213,7 @@ def run_e2e(td3_episodes: int, meta_episodes: int, repeats: int, sb3_threads: li
     blocks = e2e_rows(td3_episodes, meta_episodes, sb3_threads)
     rows = [r for b in blocks for r in b]
     times: list[list[float]] = [[] for _ in rows]
+    cpu: list[list[float]] = [[] for _ in rows]
     choices: dict[int, str] = {}
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), *sys.path])}
     print(f"e2e: {len(rows)} whole processes per round, {repeats} rounds", flush=True)
@@ -222,27 +223,42 @@ def run_e2e(td3_episodes: int, meta_episodes: int, repeats: int, sb3_threads: li
                 out = str(Path(tmp) / f"r{k}-{i}")
                 cmd = [a.replace("{out}", out) for a in argv]
                 t = time.perf_counter()
-                done = subprocess.run(cmd, capture_output=True, text=True, env=env)
-                dt = time.perf_counter() - t
-                if done.returncode != 0:
-                    raise SystemExit(f"{name} failed:\n{done.stderr[-2000:]}")
-                for line in done.stdout.splitlines():
+                with tempfile.TemporaryFile("w+") as log:
+                    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
+                    _, status, usage = os.wait4(proc.pid, 0)
+                    dt = time.perf_counter() - t
+                    proc.returncode = os.waitstatus_to_exitcode(status)
+                    log.seek(0)
+                    text = log.read()
+                if proc.returncode != 0:
+                    raise SystemExit(f"{name} failed:\n{text[-2000:]}")
+                for line in text.splitlines():
                     if line.startswith("mavtrack train:"):
                         choices[i] = line.split("; ", 1)[1]
                 times[i].append(dt)
-                print(f"  round {k + 1}: {name:32s} {dt:6.1f} s", flush=True)
+                cpu[i].append(usage.ru_utime + usage.ru_stime)
+                print(
+                    f"  round {k + 1}: {name:40s} {dt:6.1f} s, CPU {cpu[i][-1]:6.1f} s", flush=True
+                )
     print()
-    print("| run (whole process) | median s | runs (s) | x SB3 |")
-    print("|---|---|---|---|")
     print("x SB3: the fastest SB3 row of the block (median) over this row's median.")
+    print("CPU: user + system seconds of the process (a 1-thread run's CPU time is close")
+    print("to its wall time on an idle machine; load from others inflates wall time).")
+    print("| run (whole process) | wall s, median | x SB3 | CPU s, median | x SB3 | wall runs |")
+    print("|---|---|---|---|---|---|")
     first = 0
     for block in blocks:
         idx = range(first, first + len(block))
-        sb3 = min(statistics.median(times[i]) for i in idx if rows[i][0].startswith("SB3"))
+        sb3 = [i for i in idx if rows[i][0].startswith("SB3")]
+        sb3_wall = min(statistics.median(times[i]) for i in sb3)
+        sb3_cpu = min(statistics.median(cpu[i]) for i in sb3)
         for i in idx:
-            med = statistics.median(times[i])
+            wall, c = statistics.median(times[i]), statistics.median(cpu[i])
             runs = ", ".join(f"{t:.1f}" for t in times[i])
-            print(f"| {rows[i][0]} | {med:.1f} | {runs} | {sb3 / med:.2f} |")
+            print(
+                f"| {rows[i][0]} | {wall:.1f} | {sb3_wall / wall:.2f} | {c:.1f} "
+                f"| {sb3_cpu / c:.2f} | {runs} |"
+            )
         first += len(block)
     for i, text in sorted(choices.items()):
         print(f"{rows[i][0].strip()}: {text}")
@@ -279,7 +295,10 @@ def make_update_variant(name: str, cfg: TD3Config, agents: int) -> Callable[[Rep
 
 def run_updates(chunks: int, reps: int) -> None:
     torch.set_num_threads(1)
-    print(f"update: ms per update at 1 thread, median of {chunks} interleaved chunks of {reps}")
+    print(
+        f"update: CPU ms per update at 1 thread (process time, so other processes' load "
+        f"inflates it less than wall time), median of {chunks} interleaved chunks of {reps}"
+    )
     print("| agents | dtype | " + " | ".join(UPDATE_VARIANTS) + " |")
     print("|---|---|" + "---|" * len(UPDATE_VARIANTS))
     for agents in (1, 5):
@@ -293,10 +312,10 @@ def run_updates(chunks: int, reps: int) -> None:
                     fn(batch)
             for _ in range(chunks):
                 for i, fn in enumerate(fns):
-                    t = time.perf_counter()
+                    t = time.process_time()
                     for _ in range(reps):
                         fn(batch)
-                    ms[i].append((time.perf_counter() - t) / reps * 1e3)
+                    ms[i].append((time.process_time() - t) / reps * 1e3)
             med = [statistics.median(m) for m in ms]
             cells = " | ".join(f"{m:.2f} ({m / med[0]:.2f})" for m in med)
             print(f"| {agents} | {'bf16' if bf16 else 'fp32'} | {cells} |", flush=True)
