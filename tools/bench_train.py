@@ -4,26 +4,32 @@
 Sections (``--sections``; default ``e2e,update``):
 
 ``e2e``
-    Whole processes, interleaved (one of each row per round, ``--repeats`` rounds),
-    wall time from start to exit; medians and the ratio to SB3.
+    Whole processes, interleaved (one of each row per round, ``--repeats`` rounds): wall
+    time from start to exit and the process's CPU time (user + system); medians, and the
+    ratio to the faster SB3 row of the block.
 
     - ``mavtrack train --algo td3 --task task1 --episodes 20 --seed 0`` at its defaults
       against ``TD3("MlpPolicy", gym.make("mavtrack/Tracking-v0", task="task1"), <the
-      paper's hyper-parameters>).learn(8000)`` (SB3 2.9, its default threads): 8000 env
-      steps each and 7000 updates each (``learning_starts`` 1000 for both).
+      paper's hyper-parameters>).learn(8000)`` (SB3 2.9; ``--sb3-threads`` picks its
+      torch threads, default torch's own choice): 8000 env steps and 7000 updates each
+      (``learning_starts`` 1000 for both).
     - ``mavtrack train --algo meta-td3 --episodes K --seed 0`` (5 tasks x K x 400 env
       steps, 5 x (K x 400 - 1000) task-updates) against SB3 TD3 on task1 doing the same
-      number of env steps (``learn(5 x K x 400)``) and the same number of updates
-      (``learning_starts`` 5000).
-    - The same ``mavtrack train`` command with the update done by autograd (critic
+      number of env steps (``learn(5 x K x 400)``) and of updates (``learning_starts``
+      5000).
+    - The same ``mavtrack train`` commands with the update done by autograd (critic
       weights detached in the actor step) and ``torch.optim.Adam(fused=True)``: the
       library against the hand-written backward and ``FusedAdam``.
 
 ``update``
-    CPU milliseconds (process time) per update of the paper's nets (batch 256) on a
-    fixed batch, for one agent and five stacked, fp32 and bf16, at one thread: ours (hand-written backward,
-    ``FusedAdam``), ours with ``torch.optim.Adam(fused=True)``, and autograd with
-    ``torch.optim.Adam(fused=True)``. Medians of interleaved chunks.
+    CPU milliseconds (process time) per update of the paper's nets (batch 256) on a fixed
+    batch, one agent and five stacked, fp32 and bf16, one thread: ours (hand-written
+    backward, ``FusedAdam``), ours with ``torch.optim.Adam(fused=True)``, autograd with
+    ``torch.optim.Adam(fused=True)``, and SB3's own ``train()`` step. Medians of
+    interleaved chunks.
+
+``bf16``
+    TD3 on train-1 in fp32 and bf16 over ``--seeds``: evaluation returns after training.
 
 ``loop``
     The older in-process table: task-updates/s of the training loop in chunks of env
@@ -31,7 +37,7 @@ Sections (``--sections``; default ``e2e,update``):
 
     python tools/bench_train.py             # e2e + update, about 10 minutes on 2 idle cores
     python tools/bench_train.py --quick     # shorter runs, about 4 minutes
-    python tools/bench_train.py --sections loop
+    python tools/bench_train.py --sections bf16
 """
 
 from __future__ import annotations
@@ -293,19 +299,40 @@ def make_update_variant(name: str, cfg: TD3Config, agents: int) -> Callable[[Rep
     return agent.update
 
 
+def sb3_update() -> Callable[[ReplayBatch], None]:
+    """One SB3 TD3 ``train()`` step (gradient_steps=1, batch 256) after a 1000-step fill."""
+    import gymnasium as gym
+    from stable_baselines3 import TD3 as SB3TD3
+
+    model = SB3TD3(
+        "MlpPolicy",
+        gym.make("mavtrack/Tracking-v0", task="task1"),
+        learning_starts=WARMUP,
+        batch_size=BATCH,
+        policy_delay=2,
+        policy_kwargs={"net_arch": [HIDDEN, HIDDEN]},
+        seed=0,
+        device="cpu",
+    )
+    model.learn(total_timesteps=WARMUP)
+    return lambda _batch: model.train(gradient_steps=1, batch_size=BATCH)
+
+
 def run_updates(chunks: int, reps: int) -> None:
     torch.set_num_threads(1)
     print(
         f"update: CPU ms per update at 1 thread (process time, so other processes' load "
         f"inflates it less than wall time), median of {chunks} interleaved chunks of {reps}"
     )
-    print("| agents | dtype | " + " | ".join(UPDATE_VARIANTS) + " |")
-    print("|---|---|" + "---|" * len(UPDATE_VARIANTS))
+    print("| agents | dtype | " + " | ".join(UPDATE_VARIANTS) + " | SB3 2.9 train() |")
+    print("|---|---|" + "---|" * (len(UPDATE_VARIANTS) + 1))
     for agents in (1, 5):
         batch = fixed_batch(agents)
         for bf16 in (False, True):
             cfg = TD3Config(bf16=bf16)
             fns = [make_update_variant(v, cfg, agents) for v in UPDATE_VARIANTS]
+            if agents == 1 and not bf16:
+                fns.append(sb3_update())
             ms: list[list[float]] = [[] for _ in fns]
             for fn in fns:
                 for _ in range(10):
@@ -318,6 +345,7 @@ def run_updates(chunks: int, reps: int) -> None:
                     ms[i].append((time.process_time() - t) / reps * 1e3)
             med = [statistics.median(m) for m in ms]
             cells = " | ".join(f"{m:.2f} ({m / med[0]:.2f})" for m in med)
+            cells += "" if len(med) > len(UPDATE_VARIANTS) else " | -"
             print(f"| {agents} | {'bf16' if bf16 else 'fp32'} | {cells} |", flush=True)
 
 
