@@ -100,6 +100,9 @@ def test_fine_tune_from_meta_checkpoint_starts_better(tmp_path: Path) -> None:
         ]
     print("mean return of the first 2 episodes per seed:", returns)
     gaps = [m - s for m, s in zip(returns["meta"], returns["scratch"], strict=True)]
-    # measured here: gaps MEASURED; the margins leave room for other machines' rounding.
-    assert min(gaps) > 0, returns
-    assert sum(gaps) / SEEDS > 40, returns
+    # measured here (training modes of issue 8): meta +5.5 / -18.5 / +0.9, scratch
+    # -39.9 / -40.5 / -30.5, gaps 45 / 22 / 31. Were --init ignored, the two arms would be
+    # the same run (same seeds, same warm-up) and every gap 0. The margins leave room for
+    # other machines' float rounding.
+    assert min(gaps) > 10, returns
+    assert sum(gaps) / SEEDS > 20, returns
