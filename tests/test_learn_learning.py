@@ -95,8 +95,7 @@ def test_fine_tune_from_meta_checkpoint_starts_better(tmp_path: Path) -> None:
             rows = list(csv.DictReader(f))
         assert len(rows) == 2 * SEEDS
         returns[name] = [
-            sum(float(r["return"]) for r in rows if int(r["member"]) == j) / 2
-            for j in range(SEEDS)
+            sum(float(r["return"]) for r in rows if int(r["member"]) == j) / 2 for j in range(SEEDS)
         ]
     print("mean return of the first 2 episodes per seed:", returns)
     gaps = [m - s for m, s in zip(returns["meta"], returns["scratch"], strict=True)]
