@@ -35,8 +35,8 @@ Sections (``--sections``; default ``e2e,update``):
     The older in-process table: task-updates/s of the training loop in chunks of env
     steps, ours against SB3 at 1 and 2 threads, batched against sequential.
 
-    python tools/bench_train.py             # e2e + update, about 10 minutes on 2 idle cores
-    python tools/bench_train.py --quick     # shorter runs, about 4 minutes
+    python tools/bench_train.py             # e2e + update (not yet timed on an idle machine)
+    python tools/bench_train.py --quick     # shorter e2e runs and update chunks
     python tools/bench_train.py --sections bf16
 """
 
@@ -619,7 +619,7 @@ def main() -> None:
     ap.add_argument(
         "--sections", default="e2e,update", help="comma-separated: e2e,update,bf16,loop"
     )
-    ap.add_argument("--quick", action="store_true", help="shorter runs (about 4 minutes)")
+    ap.add_argument("--quick", action="store_true", help="shorter runs")
     ap.add_argument("--repeats", type=int, default=3, help="e2e rounds (median)")
     ap.add_argument("--td3-episodes", type=int, default=20, help="e2e: episodes of td3")
     ap.add_argument("--meta-episodes", type=int, default=4, help="e2e: episodes of meta-td3")
