@@ -238,3 +238,44 @@ def test_a_vehicle_with_sysid_7(autopilot):
         assert hb.get_srcSystem() == 7 and hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     with pytest.raises(ValueError, match="sysid"), sim_and_client(config, sysid=2):
         pass
+
+
+def test_a_starved_simulator_slips_instead_of_timing_out_a_timely_stream():
+    """After the host starved the loop for 2 s, the backlog is not run in one batch (that
+    would stamp the setpoints that queued meanwhile 2 s late and fire the offboard loss):
+    simulated time slips, and the summary says by how much."""
+    from sim.mavlink.clock import RealTimeClock
+    from sim.mavlink.server import SimServer
+    from sim.mavlink.vehicle import VelocityTarget
+
+    now = [0.0]
+    wall = lambda: now[0]  # noqa: E731
+    server = SimServer(PX4, clock=RealTimeClock(1.0, wall=wall), wall=wall)
+    try:
+        v = server.vehicle
+        assert v.arm(True) == 0 and v.takeoff(DEFAULT_HOME.alt_m + 5.0, DEFAULT_HOME.alt_m) == 0
+        setpoint = VelocityTarget(3.0, 0.0, 0.0)
+
+        def serve(wall_s: float, setpoints: bool = True) -> None:
+            now[0] += wall_s
+            if setpoints:
+                server.setpoints.vehicle.set_velocity_target(setpoint)
+            server.run_due_ticks(max_ticks=TICKS_PER_S)
+
+        for _ in range(80):  # 8 s: the climb, then HOLD
+            serve(0.1, setpoints=False)
+        for _ in range(5):
+            serve(0.1)
+        assert v.set_mode(Px4Mode.OFFBOARD) == 0
+        for _ in range(10):
+            serve(0.1)
+        t0 = server.time_s
+        serve(2.0)  # starved 2 s wall; the queued setpoint is read first, then the ticks
+        assert server.time_s - t0 == pytest.approx(0.2, abs=0.021)
+        for _ in range(10):
+            serve(0.1)
+        assert v.mode == Px4Mode.OFFBOARD
+        assert server.summary().clock_slipped_s == pytest.approx(1.8, abs=0.03)
+        assert "clock slipped 1.8" in server.summary().one_line()
+    finally:
+        server.close()

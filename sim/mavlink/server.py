@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sim.dynamics import SPEED, Limits
-from sim.mavlink.clock import Clock, LockstepClock, make_clock
+from sim.mavlink.clock import Clock, LockstepClock, RealTimeClock, make_clock
 from sim.mavlink.events import EventLog, log
 from sim.mavlink.link import Address, LinkWriter, UdpLink, parse_datagram
 from sim.mavlink.persona import Persona, Result, persona
@@ -82,6 +82,41 @@ MAX_SYSID = 250
 
 
 VEHICLE_SYSID_DEFAULT = 1
+MAX_LAG_S = 0.2
+"""Most simulated time the real-time loop runs in one catch-up batch (see SlippingClock)."""
+
+
+class SlippingClock(Clock):
+    """A real-time clock that lets simulated time slip instead of jumping.
+
+    When the server was starved (the host did not schedule it) and finds itself more than
+    ``max_lag_s`` of simulated time behind, the excess is dropped: simulated time slows
+    down, as a SITL vehicle's does on a slow host. Running the whole backlog in one batch
+    instead would stamp every setpoint that queued meanwhile with the old time, and time
+    out a controller that sent them in time (PX4's COM_OF_LOSS_T, GUID_TIMEOUT).
+    """
+
+    def __init__(self, inner: Clock, max_lag_s: float = MAX_LAG_S) -> None:
+        self.inner = inner
+        self.max_lag_s = max_lag_s
+        self.name = inner.name
+        self.slipped_s = 0.0
+        self.slips = 0
+
+    def sim_time(self, simulated_s: float) -> float:
+        t = self.inner.sim_time(simulated_s) - self.slipped_s
+        excess = t - simulated_s - self.max_lag_s
+        if excess > 0:
+            self.slipped_s += excess
+            self.slips += 1
+            t -= excess
+        return t
+
+    def wall_wait_s(self, next_tick_s: float, simulated_s: float) -> float | None:
+        return self.inner.wall_wait_s(next_tick_s + self.slipped_s, simulated_s + self.slipped_s)
+
+    def describe(self) -> str:
+        return self.inner.describe()
 
 
 @dataclass
@@ -223,6 +258,8 @@ class SimSummary:
     vehicle: dict[str, Any]
     target: dict[str, Any]
     reason: str
+    clock_slipped_s: float = 0.0
+    """Simulated time dropped because the host starved the loop (SlippingClock)."""
 
     def to_json(self) -> str:
         return json.dumps(self.__dict__, indent=2, sort_keys=True)
@@ -241,6 +278,11 @@ class SimSummary:
             f"in {self.messages_in} msgs / {self.datagrams_in} datagrams, out {self.messages_out}; "
             f"vehicle {v['mode']} {'armed' if v['armed'] else 'disarmed'} at "
             f"N {v['north_m']:.1f} E {v['east_m']:.1f} alt {v['alt_m']:.1f} m; anomalies: {probs}"
+            + (
+                f"; clock slipped {self.clock_slipped_s:.2f} s (host too slow)"
+                if self.clock_slipped_s > 0
+                else ""
+            )
         )
 
 
@@ -269,6 +311,8 @@ class SimServer:
         self.config = config
         self.task = resolve_task(config.task)
         self.clock = clock or make_clock(config.speedup, config.lockstep)
+        if isinstance(self.clock, RealTimeClock):
+            self.clock = SlippingClock(self.clock)
         self.wall = wall
         self.dt = 1.0 / config.physics_hz
         self.events = EventLog(logger, wall=wall)
@@ -722,6 +766,7 @@ class SimServer:
                 "steps": self.target.step_index,
             },
             reason=self.stop_reason,
+            clock_slipped_s=round(getattr(self.clock, "slipped_s", 0.0), 6),
         )
 
     def close(self) -> None:
