@@ -34,7 +34,9 @@ def load_tool():
     ],
 )
 def test_mavsdk_flies_the_persona(autopilot, version, modes):
-    s = load_tool().run_session(autopilot, speedup=10.0, alt_m=30.0, timeout_s=100.0)
+    # MAVSDK streams offboard setpoints at 20 Hz of wall time: at 10x that is 2 Hz of
+    # vehicle time, and a 0.1 s stall of a loaded machine is PX4's 1 s offboard loss.
+    s = load_tool().run_session(autopilot, speedup=4.0, alt_m=30.0, timeout_s=100.0)
     text = "\n".join(s.transcript)
     assert s.ok, text + "\n" + s.sim_log[-2000:]
     assert s.version == version
