@@ -77,8 +77,8 @@ def test_eval_recording_every_view_shows_data(tmp_path):
     empty = [v.name for v, e in views.items() if not e]
     assert not empty, empty
     names = [v.name for v in views]
-    # the overview (maps, distance, summary) + 6 views per episode
-    assert len(names) == 3 + 3 * 6
+    # the overview (2 maps, distance, summary) + 6 views per episode
+    assert len(names) == 4 + 3 * 6
     for i in range(3):
         assert f"ep {i} (seed {i}): target-centred (UAV - target, north up)" in names
     overview = next(e for v, e in views.items() if v.name.startswith("all episodes: target"))
@@ -254,8 +254,9 @@ def test_eval_and_replay_bad_input(tmp_path, capsys):
     assert "not a readable .rrd" in capsys.readouterr().err
 
 
-def test_eval_connect_streams_to_a_running_rerun(tmp_path):
-    """`eval --connect` against rerun's own gRPC server, which saves what it receives."""
+@pytest.fixture
+def rerun_server(tmp_path):
+    """Rerun's own gRPC server (the bundled binary), saving all it receives to a file."""
     import socket
     import subprocess
     import time
@@ -266,32 +267,58 @@ def test_eval_connect_streams_to_a_running_rerun(tmp_path):
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     got = tmp_path / "received.rrd"
-    env = {"HOME": str(tmp_path), "PATH": "/usr/bin:/bin"}
+    env = {"HOME": str(tmp_path), "PATH": "/usr/bin:/bin", "RERUN_APP_ONLY": "true"}
     server = subprocess.Popen(
         [viewer_executable(), "--port", str(port), "--save", str(got)],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    try:
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                break
+        time.sleep(0.2)
+
+    def received(min_bytes: int = 10_000):
         deadline = time.monotonic() + 30
-        while time.monotonic() < deadline:
-            with socket.socket() as s:
-                if s.connect_ex(("127.0.0.1", port)) == 0:
-                    break
-            time.sleep(0.2)
-        args = (
-            "eval --task task1 --episodes 2 --steps 30 --seed 0 --allow-training-seeds "
-            f"--json --connect {port}"
-        )
-        assert main(args.split()) == 0
-        deadline = time.monotonic() + 30
-        while time.monotonic() < deadline and not (got.exists() and got.stat().st_size > 10_000):
+        while time.monotonic() < deadline and not (got.exists() and got.stat().st_size > min_bytes):
             time.sleep(0.2)
         time.sleep(1.0)
-    finally:
         server.terminate()
         server.wait(timeout=30)
+        return got
+
+    yield port, received
+    if server.poll() is None:
+        server.terminate()
+        server.wait(timeout=30)
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
+def test_eval_connect_streams_to_a_running_rerun(rerun_server):
+    port, received = rerun_server
+    args = (
+        "eval --task task1 --episodes 2 --steps 30 --seed 0 --allow-training-seeds "
+        f"--json --connect {port}"
+    )
+    assert main(args.split()) == 0
+    got = received()
     assert rows(got)["/ep1/distance/d"] == 30
+    views = view_contents(got)
+    assert views and all(views.values())
+
+
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")
+def test_flight_recorder_streams_live(rerun_server):
+    port, received = rerun_server
+    fr, dists, _ = synthetic_flight(None, steps=20, connect=f"127.0.0.1:{port}")
+    assert fr.close() is None
+    got = received()
+    n = rows(got)
+    assert n["/flight/distance/d"] == 20 and n["/flight/events"] == 2
+    _, d = read_series(got, "/flight/distance/d")
+    np.testing.assert_allclose(d[:, 0], dists)
     views = view_contents(got)
     assert views and all(views.values())

@@ -40,7 +40,7 @@ from mavtrack.recording.layout import (
     log_episode_static,
     screen_xy,
 )
-from mavtrack.recording.stream import open_stream
+from mavtrack.recording.stream import open_stream, optimize_file
 from sim.tracking import RewardParams
 
 BLOCK = 32
@@ -86,7 +86,9 @@ class FlightRecorder:
     ``path``: the ``.rrd`` file to write; ``spawn``: start rerun's viewer and stream to it;
     ``connect``: stream to a running viewer (``HOST:PORT`` or a ``rerun+http://`` URL).
     ``meta`` (task, policy, connection, ...) is stored in ``/meta`` and shown in the
-    summary. ``reward_params`` gives the D and L drawn as rings and levels.
+    summary. ``reward_params`` gives the D and L drawn as rings and levels. Data reaches a
+    live viewer within 0.2 s. ``optimize``: on close, compact the file's chunks
+    (``rerun rrd optimize``), which about halves it.
     """
 
     def __init__(
@@ -98,11 +100,20 @@ class FlightRecorder:
         meta: dict | None = None,
         application_id: str = "mavtrack",
         reward_params: RewardParams | None = None,
+        optimize: bool = True,
     ) -> None:
         self.rp = reward_params or RewardParams()
         self.meta = dict(meta or {})
+        self.optimize = optimize
+        live = spawn or connect is not None
+        batcher = rr.ChunkBatcherConfig(flush_tick=0.2 if live else 2.0)
         self.rec, self.path = open_stream(
-            application_id, flight_blueprint(FLIGHT), path, spawn=spawn, connect=connect
+            application_id,
+            flight_blueprint(FLIGHT),
+            path,
+            spawn=spawn,
+            connect=connect,
+            batcher=batcher,
         )
         self._closed = False
         self._step: int | None = None
@@ -285,6 +296,8 @@ class FlightRecorder:
         self._closed = True
         self.rec.flush()
         self.rec.disconnect()
+        if self.path is not None and self.optimize:
+            optimize_file(self.path)
         return self.path
 
     def __enter__(self) -> FlightRecorder:

@@ -22,7 +22,7 @@ Timelines: ``step`` (decision index, sequence) and ``sim_time`` (vehicle time, d
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -36,7 +36,7 @@ D_COLOR = (40, 160, 70)
 L_COLOR = (230, 150, 30)
 CMD_COLOR = (150, 150, 150)
 REWARD_COLORS = {
-    "r": (30, 30, 30),
+    "r": (235, 235, 235),
     "r_d": (60, 120, 230),
     "r_psi": (170, 80, 200),
     "r_e": (40, 160, 70),
@@ -127,8 +127,8 @@ def log_episode_static(
             colors=[D_COLOR, L_COLOR],
             radii=rr.Radius.ui_points(1.5),
         ),
-        rr.Points2D(  # the ring labels, on each ring at 45 degrees (north-east)
-            [[r * math.sqrt(0.5), -r * math.sqrt(0.5)] for r in radii],
+        rr.Points2D(  # the ring labels, just outside each ring to the north-east
+            [[(r + 50) * math.sqrt(0.5), -(r + 50) * math.sqrt(0.5)] for r in radii],
             colors=[D_COLOR, L_COLOR],
             radii=rr.Radius.ui_points(2.0),
             labels=[f"D = {capture_radius_m:g} m", f"L = {penalty_radius_m:g} m"],
@@ -162,40 +162,92 @@ def log_episode_static(
         rec.log(path, rr.SeriesLines(colors=colors, names=names, widths=widths), static=True)
 
 
-def _episode_views(ep: str, title: str, extra_plots: Sequence[rrb.View] = ()) -> rrb.Container:
-    """The tab of one episode: the two maps on the left, plots and summary on the right."""
+def tracking_span(distances: np.ndarray, capture_radius_m: float, penalty_radius_m: float) -> float:
+    """Half-width of a target-centred view that frames the tracking band of ``(T, N)`` d.
+
+    The band is d from each episode's first capture (d < D; else from entering L, else the
+    last step) on; the span is 1.2 x its 98th percentile, kept within [1.5 D, L + 100 m].
+    """
+    d = np.asarray(distances, dtype=np.float64).reshape(len(distances), -1)
+    band = []
+    for col in d.T:
+        for radius in (capture_radius_m, penalty_radius_m):
+            hit = np.flatnonzero(col < radius)
+            if hit.size:
+                band.append(col[hit[0] :])
+                break
+        else:
+            band.append(col[-1:])
+    p98 = float(np.percentile(np.concatenate(band), 98))
+    return float(np.clip(1.2 * p98, 1.5 * capture_radius_m, penalty_radius_m + 100.0))
+
+
+def _whole_time() -> rrb.TimeAxis:
+    """A time axis over the whole recording (a flight's plots otherwise open on a window)."""
+    inf = rrb.TimeRangeBoundary.infinite()
+    return rrb.TimeAxis(link="Independent", view_range=rrb.TimeRange(start=inf, end=inf))
+
+
+def _bounds(span: float) -> rrb.VisualBounds2D:
+    return rrb.VisualBounds2D(x_range=(-span, span), y_range=(-span, span))
+
+
+def world_bounds(*states: np.ndarray, margin: float = 0.08) -> rrb.VisualBounds2D:
+    """Bounds of the screen-space points of ``states`` (``(..., >=2)`` arrays) plus a margin."""
+    xy = np.concatenate([screen_xy(s).reshape(-1, 2) for s in states])
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    pad = margin * float(max(hi - lo)) + 50.0
+    return rrb.VisualBounds2D(
+        x_range=(float(lo[0] - pad), float(hi[0] + pad)),
+        y_range=(float(lo[1] - pad), float(hi[1] + pad)),
+    )
+
+
+def episode_tab(
+    ep: str,
+    title: str,
+    span: float = RELATIVE_SPAN_M,
+    world: rrb.VisualBounds2D | None = None,
+    whole_time: bool = False,
+) -> rrb.Container:
+    """The tab of one episode: the two maps on the left, plots and summary on the right.
+
+    ``whole_time`` fixes each plot's time axis to the whole recording.
+    """
+    axis_x = _whole_time() if whole_time else None
     maps = rrb.Vertical(
         rrb.Spatial2DView(
             name=f"{title}: target-centred (UAV - target, north up)",
             origin=f"{ep}/relative",
-            visual_bounds=rrb.VisualBounds2D(
-                x_range=(-RELATIVE_SPAN_M, RELATIVE_SPAN_M),
-                y_range=(-RELATIVE_SPAN_M, RELATIVE_SPAN_M),
-            ),
+            visual_bounds=_bounds(span),
         ),
-        rrb.Spatial2DView(name=f"{title}: world (north up)", origin=f"{ep}/world"),
+        rrb.Spatial2DView(
+            name=f"{title}: world (north up)", origin=f"{ep}/world", visual_bounds=world
+        ),
         row_shares=[3, 2],
     )
     plots = rrb.Vertical(
         rrb.TimeSeriesView(
             name="distance d, m",
             origin=f"{ep}/distance",
+            axis_x=axis_x,
             axis_y=rrb.ScalarAxis(range=DISTANCE_AXIS_M, zoom_lock=False),
             plot_legend=rrb.PlotLegend(corner="RightTop"),
         ),
         rrb.TimeSeriesView(
             name="reward r = r_d + r_psi + r_e (Eq. 9)",
             origin=f"{ep}/reward",
+            axis_x=axis_x,
             plot_legend=rrb.PlotLegend(corner="RightBottom"),
         ),
         rrb.TimeSeriesView(
             name="action (normalised)",
             origin=f"{ep}/action",
-            axis_y=rrb.ScalarAxis(range=(-1.1, 1.1), zoom_lock=False),
+            axis_x=axis_x,
             plot_legend=rrb.PlotLegend(corner="RightBottom"),
         ),
-        *extra_plots,
         rrb.TextDocumentView(name="summary", origin=f"{ep}/summary"),
+        row_shares=[3, 3, 2, 3],
     )
     return rrb.Horizontal(maps, plots, column_shares=[1, 1], name=title)
 
@@ -208,55 +260,69 @@ def _panels(timeline: str) -> list[Any]:
     ]
 
 
-def eval_blueprint(episodes: Iterable[tuple[str, str]]) -> rrb.Blueprint:
-    """An "all episodes" overview tab, then one tab per ``(root, title)`` episode."""
-    episodes = list(episodes)
-    overview_maps = [f"+ {ep}/relative/path" for ep, _ in episodes]
-    overview_maps += [f"+ {ep}/relative/uav" for ep, _ in episodes]
-    overview_maps.append(f"+ {episodes[0][0]}/relative/rings")
-    overview_maps.append(f"+ {episodes[0][0]}/relative/target")
-    first = episodes[0][0]
-    overview = rrb.Horizontal(
+def eval_blueprint(
+    tabs: Sequence[rrb.Container],
+    roots: Sequence[str],
+    penalty_radius_m: float = 500.0,
+    band_span: float = RELATIVE_SPAN_M,
+) -> rrb.Blueprint:
+    """An "all episodes" overview tab (episode roots ``roots``), then the episode ``tabs``.
+
+    The overview shows every episode target-centred twice: out to L (the approach) and
+    zoomed to the tracking band (``band_span``), then all distances and the summary table.
+    """
+    maps = [f"+ {ep}/relative/path" for ep in roots]
+    maps += [f"+ {ep}/relative/uav" for ep in roots]
+    maps += [f"+ {roots[0]}/relative/rings", f"+ {roots[0]}/relative/target"]
+    overview = rrb.Grid(
         rrb.Spatial2DView(
             name="all episodes: target-centred (UAV - target, north up)",
             origin="/",
-            contents=overview_maps,
-            visual_bounds=rrb.VisualBounds2D(
-                x_range=(-RELATIVE_SPAN_M, RELATIVE_SPAN_M),
-                y_range=(-RELATIVE_SPAN_M, RELATIVE_SPAN_M),
-            ),
+            contents=maps,
+            visual_bounds=_bounds(penalty_radius_m + 100.0),
         ),
-        rrb.Vertical(
-            rrb.TimeSeriesView(
-                name="distance d, m, all episodes",
-                origin="/",
-                contents=[f"+ {ep}/distance/d" for ep, _ in episodes]
-                + [f"+ {first}/distance/D", f"+ {first}/distance/L"],
-                axis_y=rrb.ScalarAxis(range=DISTANCE_AXIS_M, zoom_lock=False),
-                plot_legend=rrb.PlotLegend(visible=False),
-            ),
-            rrb.TextDocumentView(name="summary", origin="/summary"),
-            row_shares=[1, 1],
+        rrb.Spatial2DView(
+            name="all episodes: target-centred, the tracking band",
+            origin="/",
+            contents=maps,
+            visual_bounds=_bounds(band_span),
         ),
-        column_shares=[1, 1],
+        rrb.TimeSeriesView(
+            name="distance d, m, all episodes",
+            origin="/",
+            contents=[f"+ {ep}/distance/d" for ep in roots]
+            + [f"+ {roots[0]}/distance/D", f"+ {roots[0]}/distance/L"],
+            axis_y=rrb.ScalarAxis(range=DISTANCE_AXIS_M, zoom_lock=False),
+            plot_legend=rrb.PlotLegend(visible=False),
+        ),
+        rrb.TextDocumentView(name="summary", origin="/summary"),
+        grid_columns=2,
+        row_shares=[3, 2],
         name="all episodes",
     )
-    tabs = [overview] + [_episode_views(ep, title) for ep, title in episodes]
-    return rrb.Blueprint(rrb.Tabs(*tabs, active_tab=0), *_panels("step"))
+    return rrb.Blueprint(rrb.Tabs(overview, *tabs, active_tab=0), *_panels("step"))
 
 
 def flight_blueprint(ep: str = "/flight", title: str = "flight") -> rrb.Blueprint:
     """The eval episode layout for one flight, plus a tab of vehicle-side series."""
-    tracking = _episode_views(ep, title)
+    tracking = episode_tab(ep, title, whole_time=True)
     vehicle = rrb.Horizontal(
         rrb.Vertical(
-            rrb.TimeSeriesView(name="north velocity vn, m/s", origin=f"{ep}/vn"),
-            rrb.TimeSeriesView(name="east velocity ve, m/s", origin=f"{ep}/ve"),
-            rrb.TimeSeriesView(name="setpoint rate, Hz", origin=f"{ep}/setpoint_rate"),
+            rrb.TimeSeriesView(
+                name="north velocity vn, m/s", origin=f"{ep}/vn", axis_x=_whole_time()
+            ),
+            rrb.TimeSeriesView(
+                name="east velocity ve, m/s", origin=f"{ep}/ve", axis_x=_whole_time()
+            ),
+            rrb.TimeSeriesView(
+                name="setpoint rate, Hz", origin=f"{ep}/setpoint_rate", axis_x=_whole_time()
+            ),
         ),
         rrb.Vertical(
-            rrb.TimeSeriesView(name="heading, deg (cw from north)", origin=f"{ep}/heading"),
-            rrb.TimeSeriesView(name="speed, m/s", origin=f"{ep}/speed"),
+            rrb.TimeSeriesView(
+                name="heading, deg (cw from north)", origin=f"{ep}/heading", axis_x=_whole_time()
+            ),
+            rrb.TimeSeriesView(name="speed, m/s", origin=f"{ep}/speed", axis_x=_whole_time()),
             rrb.TextLogView(name="events", origin=f"{ep}/events"),
         ),
         name="vehicle: commanded vs measured",

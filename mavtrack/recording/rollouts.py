@@ -22,11 +22,14 @@ from mavtrack.recording.layout import (
     UAV_COLOR,
     episode_color,
     episode_markdown,
+    episode_tab,
     eval_blueprint,
     eval_markdown,
     heading_vectors,
     log_episode_static,
     screen_xy,
+    tracking_span,
+    world_bounds,
 )
 from mavtrack.recording.stream import open_stream
 from sim.tracking import RewardParams
@@ -155,7 +158,17 @@ def record_rollout(
     seeds = rollout.seeds or [None] * n
     titles = [f"ep {i} (seed {seeds[i]})" if seeds[i] is not None else f"ep {i}" for i in range(n)]
     roots = [episode_root(i) for i in range(n)]
-    bp = eval_blueprint(zip(roots, titles, strict=True))
+    D, L = rp.capture_radius_m, rp.penalty_radius_m
+    tabs = [
+        episode_tab(
+            roots[i],
+            titles[i],
+            span=tracking_span(rollout.distances[:, i], D, L),
+            world=world_bounds(rollout.uav[:, i], rollout.target[:, i]),
+        )
+        for i in range(n)
+    ]
+    bp = eval_blueprint(tabs, roots, L, tracking_span(rollout.distances[:, :n], D, L))
     rec, out = open_stream(application_id, bp, path, spawn=spawn, connect=connect)
     per_ep = batch_episode_metrics(
         rollout.distances[:, :n], rollout.rewards[:, :n], rp.capture_radius_m

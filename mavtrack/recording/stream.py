@@ -35,6 +35,7 @@ def open_stream(
     spawn: bool = False,
     connect: str | None = None,
     recording_id: str | None = None,
+    batcher: rr.ChunkBatcherConfig | None = None,
 ) -> tuple[rr.RecordingStream, Path | None]:
     """A stream writing to ``path`` and/or streaming live, with ``blueprint`` as default.
 
@@ -51,9 +52,9 @@ def open_stream(
             raise ValueError(f"recording file must end in .rrd: {out}")
         out.parent.mkdir(parents=True, exist_ok=True)
         sinks.append(rr.FileSink(str(out)))
-    rec = rr.RecordingStream(application_id, recording_id=recording_id)
+    rec = rr.RecordingStream(application_id, recording_id=recording_id, batcher_config=batcher)
     if spawn:
-        rr.spawn(port=DEFAULT_PORT, connect=False, hide_welcome_screen=True)
+        rr.spawn(port=DEFAULT_PORT, connect=False, hide_welcome_screen=True, recording=rec)
         sinks.append(rr.GrpcSink(f"rerun+http://127.0.0.1:{DEFAULT_PORT}/proxy"))
     if connect is not None:
         url = grpc_url(connect)
@@ -85,3 +86,30 @@ def viewer_executable() -> str:
     if found is None:
         raise FileNotFoundError("the rerun viewer is not installed (pip install rerun-sdk)")
     return found
+
+
+def optimize_file(path: Path) -> bool:
+    """Compact ``path``'s chunks in place with ``rerun rrd optimize``; False if that failed.
+
+    Row-by-row logging leaves many small chunks, each with its own schema; merging them
+    about halves a flight's file.
+    """
+    import os
+    import subprocess
+
+    tmp = path.with_name(path.name + ".optimized.rrd")
+    try:
+        done = subprocess.run(
+            [viewer_executable(), "rrd", "optimize", str(path), "-o", str(tmp)],
+            capture_output=True,
+            timeout=300,
+            env=dict(os.environ, RERUN_APP_ONLY="true"),
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        tmp.unlink(missing_ok=True)
+        return False
+    if done.returncode != 0 or not tmp.is_file():
+        tmp.unlink(missing_ok=True)
+        return False
+    os.replace(tmp, path)
+    return True
