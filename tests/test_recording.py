@@ -118,6 +118,18 @@ def test_eval_recording_metrics_read_back(tmp_path, capsys):
     assert "ep1" in text and f"{direct.episodes[1]['return']:.1f}" in text
 
 
+def test_replay_without_a_display_prints_the_metrics(tmp_path, capsys, monkeypatch):
+    path = tmp_path / "eval.rrd"
+    assert main(f"eval --episodes 2 --steps 50 --seed 0 --json --record {path}".split()) == 0
+    capsys.readouterr()
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setattr("sys.platform", "linux")
+    assert main(["replay", str(path)]) == 0
+    out = capsys.readouterr()
+    assert "no display" in out.err and "ep0" in out.out and "ep1" in out.out
+
+
 def test_eval_recording_is_linear_in_steps(tmp_path):
     sizes = []
     for steps in (100, 400):
