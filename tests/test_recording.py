@@ -120,7 +120,7 @@ def test_eval_recording_metrics_read_back(tmp_path, capsys):
 
 def test_replay_without_a_display_prints_the_metrics(tmp_path, capsys, monkeypatch):
     path = tmp_path / "eval.rrd"
-    assert main(f"eval --episodes 2 --steps 50 --seed 0 --json --record {path}".split()) == 0
+    assert main(f"eval --episodes 2 --steps 50 --json --record {path}".split()) == 0
     capsys.readouterr()
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)

@@ -60,11 +60,12 @@ def _print_table(path: Path, meta: dict[str, Any], episodes: list[dict[str, Any]
     )
     table = Table(
         title=f"{path.name}: {head}",
-        caption="d in m; mean d, fluct and in D count from the first step with d < D "
-        "(docs/metrics.md); computed from the d and r stored in the file",
+        caption="d in m; mean d, fluct and in D count from the first step with d < D; "
+        "fluct ss over the second half (docs/metrics.md); computed from the d and r "
+        "stored in the file",
     )
     table.add_column("episode", no_wrap=True)
-    for col in ("steps", "return", "min d", "capture", "mean d", "fluct", "in D"):
+    for col in ("steps", "return", "min d", "capture", "mean d", "fluct", "fluct ss", "in D"):
         table.add_column(col, justify="right")
     for m in episodes:
         table.add_row(
@@ -75,6 +76,7 @@ def _print_table(path: Path, meta: dict[str, Any], episodes: list[dict[str, Any]
             _cell(m.get("capture_step")),
             _cell(m.get("mean_distance")),
             _cell(m.get("fluctuation")),
+            _cell(m.get("steady_fluctuation")),
             _cell(m.get("within_fraction"), 3),
         )
     Console().print(table)

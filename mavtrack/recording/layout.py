@@ -209,10 +209,12 @@ def episode_tab(
     span: float = RELATIVE_SPAN_M,
     world: rrb.VisualBounds2D | None = None,
     whole_time: bool = False,
+    tab: str | None = None,
 ) -> rrb.Container:
     """The tab of one episode: the two maps on the left, plots and summary on the right.
 
-    ``whole_time`` fixes each plot's time axis to the whole recording.
+    ``whole_time`` fixes each plot's time axis to the whole recording; ``tab`` names the
+    tab (default: ``title``, which prefixes the map views' names).
     """
     axis_x = _whole_time() if whole_time else None
     maps = rrb.Vertical(
@@ -249,7 +251,7 @@ def episode_tab(
         rrb.TextDocumentView(name="summary", origin=f"{ep}/summary"),
         row_shares=[3, 3, 2, 3],
     )
-    return rrb.Horizontal(maps, plots, column_shares=[1, 1], name=title)
+    return rrb.Horizontal(maps, plots, column_shares=[1, 1], name=tab or title)
 
 
 def _panels(timeline: str) -> list[Any]:
@@ -349,14 +351,9 @@ METRIC_ROWS: tuple[tuple[str, str, int], ...] = (
     ("capture_step", "first step with d < D", 0),
     ("mean_distance", "mean d after capture, m", 1),
     ("fluctuation", "fluctuation (max - min d after capture), m", 1),
+    ("steady_fluctuation", "fluctuation over the second half, m", 1),
     ("within_fraction", "fraction of steps in D after capture", 3),
 )
-
-
-def markdown_kv(title: str, rows: Sequence[tuple[str, Any]], digits: int = 2) -> str:
-    lines = [f"### {title}", "", "| | |", "|---|---:|"]
-    lines += [f"| {k} | {fmt(v, digits)} |" for k, v in rows]
-    return "\n".join(lines) + "\n"
 
 
 def episode_markdown(title: str, metrics: dict[str, Any], info: dict[str, Any]) -> str:
@@ -373,7 +370,17 @@ def eval_markdown(
 ) -> str:
     """The eval summary: a header line, one row per episode and a mean row."""
     head = ", ".join(f"{k} **{fmt(v, 2)}**" for k, v in header.items())
-    cols = ("episode", "seed", "return", "min d", "capture step", "mean d", "fluct", "in D")
+    cols = (
+        "episode",
+        "seed",
+        "return",
+        "min d",
+        "capture step",
+        "mean d",
+        "fluct",
+        "fluct ss",
+        "in D",
+    )
     lines = [
         "### evaluation",
         "",
@@ -392,6 +399,7 @@ def eval_markdown(
             fmt(m.get("capture_step"), 1),
             fmt(m.get("mean_distance"), 1),
             fmt(m.get("fluctuation"), 1),
+            fmt(m.get("steady_fluctuation"), 1),
             fmt(m.get("within_fraction"), 3),
         ]
         return "| " + " | ".join(cells) + " |"
@@ -402,6 +410,7 @@ def eval_markdown(
     lines += [
         "",
         f"capture rate **{fmt(summary.get('capture_rate'), 2)}**; distances in m; "
-        "after-capture columns count from the first step with d < D (docs/metrics.md).",
+        "mean d, fluct and in D count from the first step with d < D; fluct ss over the "
+        "second half of the episode (docs/metrics.md).",
     ]
     return "\n".join(lines) + "\n"

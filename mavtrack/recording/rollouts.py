@@ -163,6 +163,7 @@ def record_rollout(
         episode_tab(
             roots[i],
             titles[i],
+            tab=f"ep {i}",
             span=tracking_span(rollout.distances[:, i], D, L),
             world=world_bounds(rollout.uav[:, i], rollout.target[:, i]),
         )
