@@ -58,6 +58,15 @@ async def first(aiter):
 async def fly(address: str, alt_m: float, session: Session, grpc_port: int = 50051) -> Session:
     # Each session its own mavsdk_server port: two on 50051 would talk to each other's drone.
     drone = System(port=grpc_port)
+    try:
+        return await _fly(drone, address, alt_m, session)
+    finally:  # also on a timeout: a mavsdk_server left running can hang the exit
+        stop = getattr(drone, "_stop_mavsdk_server", None)
+        if stop is not None:
+            stop()
+
+
+async def _fly(drone: System, address: str, alt_m: float, session: Session) -> Session:
     await drone.connect(system_address=address)
     t0 = time.monotonic()
 
