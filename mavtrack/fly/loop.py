@@ -1,0 +1,748 @@
+"""The flight loop: observe, decide at the trained period, stream setpoints, watch failsafes.
+
+One thread, one loop pass per input or deadline (all deadlines in vehicle time):
+
+- every parsed message updates the state through a link hook (so nothing is lost while
+  a command waits for its ACK): the vehicle clock, the vehicle's fix and attitude, its
+  mode and armed state, the target's fixes;
+- at each decision time t_k = t_0 + k dt the state is projected to t_k, step k's
+  distance and Eq. 9 reward are taken, and (no failsafe) the policy acts on the env's
+  exact Eq. 4 observation; its action becomes a 2503 setpoint (:mod:`.setpoints`);
+- the current setpoint is re-sent at ``stream_hz`` (20 Hz) of vehicle time in between,
+  so GUID_TIMEOUT and PX4's offboard loss never fire in normal flight;
+- a 1 Hz companion HEARTBEAT;
+- the failsafes of :mod:`.failsafe`, highest priority first.
+
+The episode is steps 1..T after t_0 = the moment the takeoff completed (or, without
+``--takeoff``, the pilot handed over in GUIDED/OFFBOARD), matching the env's episode
+whose step 0 is the start.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mavtrack.fly.clock import VehicleClock
+from mavtrack.fly.failsafe import (
+    EXIT_ERROR,
+    EXIT_HEARTBEAT_LOST,
+    EXIT_OK,
+    EXIT_OVERRIDE,
+    EXIT_TARGET_LOST,
+    Counters,
+    Event,
+    Failsafe,
+    FailsafeConfig,
+    Inputs,
+    assess,
+)
+from mavtrack.fly.setpoints import SafetyLimits, Setpoint, decide_setpoint
+from mavtrack.fly.state import ArenaFrame, VehicleEstimate
+from mavtrack.fly.target import TargetTracker
+from mavtrack.link.companion import CompanionLink, LinkError
+from mavtrack.policy import Policy
+from sim.dynamics import HEADING
+from sim.mavlink.protocol.dialect import mavlink
+from sim.mavlink.protocol.geo import GeoPoint
+from sim.mavlink.protocol.modes import Autopilot, is_armed
+from sim.tracking import ObservationScales, RewardParams, distance, los_angle, observation
+from sim.tracking import reward_terms as eq9_terms
+
+LANDED_IN_AIR = mavlink.MAV_LANDED_STATE_IN_AIR
+MSG_HOME_POSITION = mavlink.MAVLINK_MSG_ID_HOME_POSITION
+TIMESTAMPED = frozenset({"GLOBAL_POSITION_INT", "ATTITUDE", "LOCAL_POSITION_NED"})
+
+
+class FlightError(RuntimeError):
+    """The flight cannot start or go on (refused command, no home, takeoff timeout)."""
+
+
+@dataclass
+class FlightConfig:
+    """Everything the loop needs; ``mavtrack fly`` flags map one to one."""
+
+    steps: int | None = None
+    """Decision steps to fly (400 with ``--sim``); None: until stopped."""
+    takeoff: bool = False
+    altitude_m: float = 50.0
+    origin: GeoPoint | None = None
+    """Arena origin; None: the vehicle's HOME_POSITION."""
+    target_sysid: int = 2
+    speedup: float = 1.0
+    stream_hz: float = 20.0
+    telemetry_hz: float = 10.0
+    """Asked of the vehicle for GLOBAL_POSITION_INT and ATTITUDE (SET_MESSAGE_INTERVAL)."""
+    scales: ObservationScales = ObservationScales()
+    reward_params: RewardParams = RewardParams()
+    safety: SafetyLimits = field(default_factory=SafetyLimits)
+    failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
+    land_on_exit: bool = False
+    takeoff_timeout_s: float | None = None
+    """Vehicle seconds for the climb; default altitude / 1 m/s + 30 s."""
+    pilot_timeout_s: float | None = None
+    """Without ``--takeoff``: vehicle seconds to wait for the pilot; None waits forever."""
+    status_period_s: float = 0.25
+    """Wall seconds between status callbacks."""
+
+    @property
+    def decision_period_s(self) -> float:
+        return self.scales.limits.dt
+
+    def __post_init__(self) -> None:
+        if self.steps is not None and self.steps < 1:
+            raise ValueError("steps must be >= 1")
+        if not 0 < self.altitude_m <= 10_000:
+            raise ValueError("altitude must be in (0, 10000] m")
+        if not 2.0 < self.stream_hz <= 100.0:
+            raise ValueError("stream rate must be in (2, 100] Hz (PX4 needs > 2 Hz)")
+        if not 0.5 <= self.telemetry_hz <= 50.0:
+            raise ValueError("telemetry rate must be in [0.5, 50] Hz")
+        if not self.speedup > 0:
+            raise ValueError("speedup must be positive")
+
+
+@dataclass
+class Status:
+    """What the live status line shows."""
+
+    phase: str
+    t_s: float
+    step: int
+    steps: int | None
+    mode: str
+    armed: bool
+    failsafe: str
+    distance_m: float | None
+    decision_hz: float
+    stream_hz: float
+    alt_m: float | None
+
+
+@dataclass
+class FlightResult:
+    """A flight's outcome: the decision-step record, events, counters, exit code."""
+
+    exit_code: int
+    reason: str
+    autopilot: str
+    frame: dict[str, Any]
+    distances: list[float] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+    terms: dict[str, list[float]] = field(default_factory=dict)
+    uav: list[list[float]] = field(default_factory=list)
+    target: list[list[float]] = field(default_factory=list)
+    actions: list[list[float]] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)
+    counters: Counters = field(default_factory=Counters)
+    vehicle_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    takeoff_wall_s: float | None = None
+    decision_latency_ms: list[float] = field(default_factory=list)
+    sim_summary: str | None = None
+    """``--sim``: the simulator's exit line."""
+
+
+class _Rate:
+    """Events per vehicle second over the last ``window_s``."""
+
+    def __init__(self, window_s: float = 2.0) -> None:
+        self.window_s = window_s
+        self.times: list[float] = []
+
+    def add(self, t_s: float) -> None:
+        self.times.append(t_s)
+
+    def hz(self, now_s: float) -> float:
+        cut = now_s - self.window_s
+        while self.times and self.times[0] < cut:
+            self.times.pop(0)
+        return len(self.times) / self.window_s
+
+
+class FlightController:
+    """Flies ``policy`` over ``link`` (module docstring). :meth:`run` returns the result."""
+
+    def __init__(
+        self,
+        link: CompanionLink,
+        config: FlightConfig,
+        policy: Policy,
+        recorder: Any = None,
+        on_status: Callable[[Status], None] | None = None,
+        on_event: Callable[[Event], None] | None = None,
+        wall: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if link.modes is None:
+            raise ValueError("connect the link first")
+        self.link = link
+        self.cfg = config
+        self.policy = policy
+        self.recorder = recorder
+        self.on_status = on_status
+        self.on_event = on_event
+        self.wall = wall
+        self.wall0 = wall()
+        self.clock = VehicleClock(config.speedup, wall)
+        self.modes = link.modes
+        self.limits = config.scales.limits
+        self.frame: ArenaFrame | None = None
+        self.estimate: VehicleEstimate | None = None
+        self.tracker: TargetTracker | None = None
+        self.counters = Counters()
+        self.events: list[Event] = []
+        self.stop_request: str | None = None
+        # vehicle state from the link
+        self.mode: int | None = None
+        self.armed = False
+        self.landed_state: int | None = None
+        self.heartbeat_t = -math.inf
+        self.telemetry_t = -math.inf
+        self.home_msg: Any = None
+        self.expected_mode: int | None = None
+        # commanding
+        self.stream: Setpoint | None = None
+        self.stream_enabled = False
+        self.next_stream_t = 0.0
+        self.next_heartbeat_t = 0.0
+        self.next_status_wall = 0.0
+        self.phase = "connecting"
+        self.failsafe = Failsafe.OK
+        self.failsafe_since = 0.0
+        self.step = 0
+        self.decision_rate = _Rate()
+        self.stream_rate = _Rate()
+        self.last_distance: float | None = None
+        self.last_input_wall = wall()
+        link.add_hook(self._on_message)
+        hb = link.latest("HEARTBEAT")  # the one connect() found
+        if hb is not None:
+            self._on_heartbeat(hb)
+
+    # --- input --------------------------------------------------------------------------
+
+    def _on_message(self, msg: Any) -> None:
+        self.last_input_wall = self.wall()
+        src, comp, kind = msg.get_srcSystem(), msg.get_srcComponent(), msg.get_type()
+        link = self.link
+        if src == link.vehicle_sysid and comp == link.vehicle_compid:
+            if kind in TIMESTAMPED:
+                self.clock.observe(msg.time_boot_ms)
+            if kind == "HEARTBEAT":
+                self._on_heartbeat(msg)
+            elif kind == "GLOBAL_POSITION_INT":
+                t = msg.time_boot_ms * 1e-3
+                self.telemetry_t = t
+                if self.estimate is not None:
+                    self.estimate.on_global_position(msg, t)
+                    if self.recorder is not None and self.estimate.fix is not None:
+                        f = self.estimate.fix
+                        uav = self.estimate.state_at(t)
+                        self.recorder.log_telemetry(t, uav, f.vn, f.ve)
+            elif kind == "ATTITUDE":
+                if self.estimate is not None:
+                    self.estimate.on_attitude(msg, msg.time_boot_ms * 1e-3)
+            elif kind == "EXTENDED_SYS_STATE":
+                self.landed_state = msg.landed_state
+            elif kind == "HOME_POSITION":
+                self.home_msg = msg
+            elif kind == "STATUSTEXT":
+                self.event("statustext", msg.text, "WARN" if msg.severity <= 4 else "INFO")
+        elif src == self.cfg.target_sysid and self.tracker is not None:
+            fix = self.tracker.on_message(msg, self.clock.now())
+            if fix is not None and self.recorder is not None:
+                self.recorder.log_target_report(fix.t_s, fix.x, fix.y)
+
+    def _on_heartbeat(self, msg: Any) -> None:
+        self.heartbeat_t = self.clock.now()
+        self.armed = is_armed(msg.base_mode)
+        if msg.custom_mode != self.mode:
+            old = "-" if self.mode is None else self.modes.name(self.mode)
+            self.mode = msg.custom_mode
+            self.event("mode", f"{old} -> {self.modes.name(self.mode)}")
+
+    def event(self, kind: str, text: str, level: str = "INFO") -> Event:
+        t = self.clock.now()
+        ev = Event(t, self.wall() - self.wall0, kind, text, level)
+        self.events.append(ev)
+        if self.recorder is not None:
+            self.recorder.log_event(t, kind, text, level)
+        if self.on_event is not None:
+            self.on_event(ev)
+        return ev
+
+    # --- output -------------------------------------------------------------------------
+
+    def _send_setpoint(self, sp: Setpoint) -> None:
+        now = self.clock.now()
+        self.link.send_velocity(sp.vn, sp.ve, yaw_rad=sp.yaw, time_boot_ms=int(now * 1000))
+        self.counters.setpoints += 1
+        self.stream_rate.add(now)
+        self.next_stream_t = now + 1.0 / self.cfg.stream_hz
+
+    def _service(self) -> None:
+        """Receive, and send what is due: heartbeat, setpoint stream, status."""
+        self.link.poll()
+        now = self.clock.now()
+        if self.link.identity.heartbeat_hz > 0 and now >= self.next_heartbeat_t:
+            self.link.send_heartbeat()
+            self.next_heartbeat_t = now + 1.0 / self.link.identity.heartbeat_hz
+        if self.stream_enabled and self.stream is not None and now >= self.next_stream_t:
+            # Phase-locked slots: a late send does not push the later ones back; a slot
+            # missed entirely (more than a period late) is skipped and counted.
+            period = 1.0 / self.cfg.stream_hz
+            slot = self.next_stream_t
+            missed = int((now - slot) / period)
+            self.counters.missed_stream_slots += missed
+            self._send_setpoint(self.stream)
+            self.next_stream_t = slot + (missed + 1) * period
+        wall = self.wall()
+        if self.on_status is not None and wall >= self.next_status_wall:
+            self.next_status_wall = wall + self.cfg.status_period_s
+            self.on_status(self.status())
+
+    def _wait(self, until_t: float) -> None:
+        """Block for input until vehicle time ``until_t`` or the next stream/heartbeat slot."""
+        deadlines = [until_t, self.next_heartbeat_t]
+        if self.stream_enabled and self.stream is not None:
+            deadlines.append(self.next_stream_t)
+        wall_s = self.clock.wall_until(min(deadlines))
+        wall_s = min(wall_s, self.cfg.status_period_s, 0.2)
+        self.link.wait_input(wall_s)
+
+    def _pump_until(self, cond: Callable[[], bool], timeout_t: float | None, what: str) -> None:
+        """Serve the link until ``cond()``; FlightError after ``timeout_t`` vehicle seconds."""
+        deadline = None if timeout_t is None else self.clock.now() + timeout_t
+        while not cond():
+            if self.stop_request is not None:
+                raise KeyboardInterrupt(self.stop_request)
+            self._check_heartbeat()
+            self._service()
+            now = self.clock.now()
+            if deadline is not None and now > deadline:
+                raise FlightError(f"timed out after {timeout_t:g} s (vehicle time) {what}")
+            self._wait(now + 0.05)
+
+    def _check_heartbeat(self) -> None:
+        age = self.clock.now() - self.heartbeat_t
+        if age > self.cfg.failsafe.heartbeat_grace_s:
+            raise FlightError(f"vehicle heartbeat lost for {age:.1f} s on {self.link.device}")
+
+    def status(self) -> Status:
+        now = self.clock.now()
+        fix = self.estimate.fix if self.estimate is not None else None
+        return Status(
+            phase=self.phase,
+            t_s=now,
+            step=self.step,
+            steps=self.cfg.steps,
+            mode="-" if self.mode is None else self.modes.name(self.mode),
+            armed=self.armed,
+            failsafe=self.failsafe.value,
+            distance_m=self.last_distance,
+            decision_hz=self.decision_rate.hz(now),
+            stream_hz=self.stream_rate.hz(now),
+            alt_m=None if fix is None else fix.rel_alt_m,
+        )
+
+    # --- phases -------------------------------------------------------------------------
+
+    def prepare(self) -> None:
+        """Arena frame, a first fix and the telemetry rates."""
+        self.phase = "preparing"
+        for msg_id in (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTITUDE):
+            if not self.link.set_message_interval(msg_id, self.cfg.telemetry_hz):
+                self.event(
+                    "rates",
+                    f"vehicle refused {self.cfg.telemetry_hz:g} Hz for msg {msg_id}",
+                    "WARN",
+                )
+        if self.cfg.origin is not None:
+            self.frame = ArenaFrame(self.cfg.origin, "--origin")
+        else:
+            for _ in range(5):
+                self.link.request_message(MSG_HOME_POSITION)
+                try:
+                    self._pump_until(
+                        lambda: self.home_msg is not None,
+                        1.0 * self.cfg.speedup,
+                        "waiting for HOME_POSITION",
+                    )
+                    break
+                except FlightError:
+                    continue
+            if self.home_msg is None:
+                raise FlightError(
+                    f"no HOME_POSITION from vehicle {self.link.vehicle_sysid} (asked 5 times "
+                    "with MAV_CMD_REQUEST_MESSAGE 242): give the arena origin with --origin LAT,LON"
+                )
+            self.frame = ArenaFrame.from_home_position(self.home_msg)
+        o = self.frame.origin
+        self.event(
+            "frame", f"arena origin {o.lat_deg:.7f},{o.lon_deg:.7f} from {self.frame.source}"
+        )
+        self.estimate = VehicleEstimate(self.frame)
+        self.tracker = TargetTracker(
+            self.frame, self.cfg.target_sysid, self.cfg.failsafe.target_timeout_s
+        )
+        last = self.link.latest("GLOBAL_POSITION_INT")
+        if last is not None:
+            self.estimate.on_global_position(last, last.time_boot_ms * 1e-3)
+        att = self.link.latest("ATTITUDE")
+        if att is not None:
+            self.estimate.on_attitude(att, att.time_boot_ms * 1e-3)
+        self._pump_until(lambda: self.estimate.fix is not None, 10.0, "waiting for a position fix")
+
+    def _airborne(self) -> bool:
+        fix = self.estimate.fix if self.estimate else None
+        if fix is None:
+            return False
+        high = fix.rel_alt_m >= self.cfg.altitude_m - 1.0
+        return high and self.landed_state in (None, LANDED_IN_AIR)
+
+    def takeoff(self) -> None:
+        """Mode, arm, climb to the tracking altitude; every ACK checked."""
+        self.phase = "takeoff"
+        link, modes = self.link, self.modes
+        if self.armed:
+            raise FlightError(
+                "--takeoff needs a disarmed vehicle on the ground; it is armed "
+                "(fly without --takeoff to take over a flying vehicle)"
+            )
+        alt = self.cfg.altitude_m
+        wall_start = self.wall()
+        if modes.autopilot is Autopilot.ARDUPILOT:
+            self.expected_mode = modes.offboard
+            link.set_mode(modes.offboard)
+            link.checked(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, what="arm")
+            link.checked(
+                mavlink.MAV_CMD_NAV_TAKEOFF,
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
+                alt,
+                what=f"takeoff to {alt:g} m",
+                tries=1,
+            )
+        else:
+            self._px4_takeoff(alt)
+        self.event("takeoff", f"climbing to {alt:g} m")
+        timeout = self.cfg.takeoff_timeout_s or alt / 1.0 + 30.0
+        self._pump_until(self._airborne, timeout, f"climbing to {alt:g} m")
+        if modes.autopilot is Autopilot.PX4:
+            self._px4_enter_offboard()
+        self.takeoff_wall_s = self.wall() - wall_start
+        self.event(
+            "airborne",
+            f"at {self.estimate.fix.rel_alt_m:.1f} m in {self.takeoff_wall_s:.2f} s wall",
+        )
+
+    def _px4_takeoff(self, alt: float) -> None:
+        """PX4: MIS_TAKEOFF_ALT then NAV_TAKEOFF with NaN altitude (MAVSDK's way); if the
+        parameter is unknown, NAV_TAKEOFF with the AMSL altitude PX4 expects in param7."""
+        link = self.link
+        link.checked(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, what="arm")
+        try:
+            echoed = link.param_set("MIS_TAKEOFF_ALT", alt, timeout_s=1.0)
+        except Exception:
+            echoed = None
+        if echoed is not None and abs(echoed - alt) < 0.01:
+            p7 = math.nan
+        else:
+            home_alt = self.home_msg.altitude * 1e-3 if self.home_msg is not None else 0.0
+            p7 = home_alt + alt
+        nan = math.nan
+        link.checked(
+            mavlink.MAV_CMD_NAV_TAKEOFF,
+            nan,
+            0,
+            0,
+            nan,
+            nan,
+            nan,
+            p7,
+            what=f"takeoff to {alt:g} m",
+            tries=1,
+        )
+
+    def _px4_enter_offboard(self) -> None:
+        """Stream setpoints (> 2 Hz) for 1 s first, then OFFBOARD (PX4 refuses it before)."""
+        self.stream = Setpoint.hold(self.estimate.heading_rad)
+        self.stream_enabled = True
+        t_end = self.clock.now() + 1.0
+        self._pump_until(lambda: self.clock.now() >= t_end, None, "")
+        self.expected_mode = self.modes.offboard
+        self.link.set_mode(self.modes.offboard)
+        self._pump_until(
+            lambda: self.mode == self.modes.offboard, 3.0, "for the heartbeat to show OFFBOARD"
+        )
+
+    def wait_for_pilot(self) -> None:
+        """Without ``--takeoff``: armed, airborne and in GUIDED/OFFBOARD, set by the pilot."""
+        self.phase = "waiting for pilot"
+        self.event(
+            "waiting",
+            f"for the pilot to arm, take off and switch to {self.modes.name(self.modes.offboard)}",
+        )
+        px4 = self.modes.autopilot is Autopilot.PX4
+
+        def ready() -> bool:
+            fix = self.estimate.fix
+            flying = fix is not None and (self.landed_state == LANDED_IN_AIR or fix.rel_alt_m > 2.0)
+            if px4 and self.armed and flying and not self.stream_enabled:
+                # PX4 refuses OFFBOARD unless setpoints already stream.
+                self.stream = Setpoint.hold(self.estimate.heading_rad)
+                self.stream_enabled = True
+                self.event("stream", "streaming hold setpoints so the pilot can engage OFFBOARD")
+            return self.armed and flying and self.mode == self.modes.offboard
+
+        self._pump_until(ready, self.cfg.pilot_timeout_s, "waiting for the pilot")
+        self.expected_mode = self.modes.offboard
+
+    # --- tracking -----------------------------------------------------------------------
+
+    def _inputs(self, now: float) -> Inputs:
+        return Inputs(
+            heartbeat_age_s=now - self.heartbeat_t,
+            telemetry_age_s=now - self.telemetry_t,
+            target_age_s=self.tracker.age_s(now),
+            in_offboard_mode=self.mode == self.modes.offboard,
+        )
+
+    def _transition(self, new: Failsafe, now: float) -> None:
+        old = self.failsafe
+        if new == old:
+            return
+        self.failsafe, self.failsafe_since = new, now
+        entries = self.counters.failsafe_entries
+        if new is not Failsafe.OK:
+            entries[new.value] = entries.get(new.value, 0) + 1
+        hold_heading = self.estimate.heading_rad
+        if new is Failsafe.OK:
+            self.event("failsafe", f"{old.value} cleared: tracking")
+            self.stream_enabled = True
+        elif not new.commanding:
+            self.stream_enabled = False  # stop at once: not one more setpoint
+            self.event("failsafe", f"{new.value}: setpoints stopped", "WARN")
+        else:
+            self.stream = Setpoint.hold(hold_heading)
+            self.stream_enabled = True
+            self._send_setpoint(self.stream)
+            self.event("failsafe", f"{new.value}: zero velocity (hover)", "WARN")
+
+    def track(self) -> tuple[int, str]:
+        """Fly the decision steps; returns (exit code, reason)."""
+        self.phase = "tracking"
+        cfg, dt = self.cfg, self.cfg.decision_period_s
+        self.policy.reset(1)
+        t0 = self.clock.now()
+        self.t0 = t0
+        self.event("tracking", f"start: {cfg.steps or 'unlimited'} steps of {dt:g} s")
+        next_decision = t0
+        k = 0
+        psi_prev: float | None = None
+        last_action = np.zeros(2)
+        last_sp: Setpoint | None = None
+        self.stream_enabled = True
+        while True:
+            if self.stop_request is not None:
+                return EXIT_OK, f"interrupted ({self.stop_request})"
+            self._service()
+            now = self.clock.now()
+            fs = assess(self._inputs(now), cfg.failsafe)
+            if fs is Failsafe.OVERRIDE and self.failsafe is not Failsafe.OVERRIDE:
+                self.expected_mode = None
+            self._transition(fs, now)
+            if (
+                fs is Failsafe.HEARTBEAT_LOST
+                and now - self.heartbeat_t > cfg.failsafe.heartbeat_grace_s
+            ):
+                return EXIT_HEARTBEAT_LOST, (
+                    f"vehicle heartbeat lost for {now - self.heartbeat_t:.1f} s"
+                )
+            if fs is Failsafe.OVERRIDE and not cfg.failsafe.resume_on_guided:
+                mode = "-" if self.mode is None else self.modes.name(self.mode)
+                return EXIT_OVERRIDE, f"pilot override (mode {mode})"
+            if fs is Failsafe.TARGET_LOST and now - self.failsafe_since >= cfg.failsafe.lost_hold_s:
+                return EXIT_TARGET_LOST, (f"target lost for {self.tracker.age_s(now):.1f} s")
+            if now >= next_decision:
+                wall_in = self.wall()
+                if now - next_decision > 0.5 * dt:
+                    # Stalled (a loaded machine, a blocking command): decide now, for now,
+                    # and count it; every step of the episode is still flown and scored.
+                    self.counters.late_decisions += 1
+                    next_decision = now
+                tk = next_decision
+                uav = self.estimate.state_at(tk)
+                tgt = self.tracker.position_at(tk) if self.tracker.fix is not None else None
+                psi = None
+                if tgt is not None:
+                    d = float(distance(uav, tgt))
+                    psi = float(los_angle(uav, tgt))
+                    self.last_distance = d
+                    if k >= 1 and psi_prev is not None:
+                        self._record_step(k, tk, uav, tgt, d, psi, psi_prev, last_action, last_sp)
+                if cfg.steps is not None and k >= cfg.steps:
+                    return EXIT_OK, f"completed {cfg.steps} steps"
+                sp: Setpoint | None
+                action = np.zeros(2)
+                if fs is Failsafe.OK and tgt is not None:
+                    obs = observation(uav[None], tgt[None], cfg.scales)
+                    action = np.asarray(self.policy.act(obs), dtype=np.float64).reshape(-1)
+                    sp = decide_setpoint(action, uav, self.limits, cfg.safety)
+                    self._count(sp, action)
+                elif fs.commanding:
+                    sp = Setpoint.hold(uav[HEADING])
+                else:
+                    sp = None
+                self.counters.decisions += 1
+                self.decision_rate.add(now)
+                if sp is not None and fs.commanding:
+                    self.stream = sp
+                    self._send_setpoint(sp)
+                    self.result_latency.append((self.wall() - wall_in) * 1e3)
+                last_action, last_sp = action, sp
+                psi_prev = psi
+                self.step = k
+                k += 1
+                next_decision += dt
+            self._wait(next_decision)
+
+    def _count(self, sp: Setpoint, action: np.ndarray) -> None:
+        c = self.counters
+        if sp.kind == "invalid":
+            c.invalid_actions += 1
+            self.event("policy", f"invalid action {np.round(action, 4).tolist()}: held", "WARN")
+        elif sp.kind == "fence":
+            c.fence_holds += 1
+            if c.fence_holds == 1 or c.fence_holds % 10 == 0:
+                self.event(
+                    "fence",
+                    f"hold at the {self.cfg.safety.fence_radius_m:g} m fence "
+                    f"({c.fence_holds} so far)",
+                    "WARN",
+                )
+        elif sp.kind == "max-speed":
+            c.speed_capped += 1
+
+    def _record_step(self, k, tk, uav, tgt, d, psi, psi_prev, action, sp) -> None:
+        r_d, r_psi, r_e = (float(v) for v in eq9_terms(d, psi, psi_prev, self.cfg.reward_params))
+        r = r_d + r_psi + r_e
+        self.result_distances.append(d)
+        self.result_rewards.append(r)
+        for key, v in (("r_d", r_d), ("r_psi", r_psi), ("r_e", r_e)):
+            self.result_terms[key].append(v)
+        self.result_uav.append([float(v) for v in uav])
+        self.result_target.append([float(tgt[0]), float(tgt[1])])
+        self.result_actions.append([float(v) for v in np.asarray(action).reshape(-1)[:2]])
+        if self.recorder is not None:
+            if sp is None:
+                sp = Setpoint.hold(uav[HEADING])
+            commanded = {"heading": sp.yaw, "speed": sp.speed, "vn": sp.vn, "ve": sp.ve}
+            a = np.asarray(action, dtype=np.float64).reshape(-1)[:2]
+            a = np.where(np.isfinite(a), a, 0.0)
+            self.recorder.log_step(
+                k,
+                tk,
+                uav,
+                tgt[:2],
+                d,
+                r,
+                {"r_d": r_d, "r_psi": r_psi, "r_e": r_e},
+                a,
+                commanded,
+                self.stream_rate.hz(tk),
+            )
+
+    # --- ending -------------------------------------------------------------------------
+
+    def stop_vehicle(self, reason: str) -> None:
+        """Zero velocity, then LOITER/HOLD (or LAND): the vehicle is left hovering, not
+        braking on GUID_TIMEOUT in GUIDED or failing over from OFFBOARD."""
+        if self.mode != self.modes.offboard:
+            return  # the pilot (or a failsafe) has it: send nothing
+        heading = self.estimate.heading_rad if self.estimate is not None else 0.0
+        self.stream = Setpoint.hold(heading)
+        self.stream_enabled = True
+        self._send_setpoint(self.stream)
+        t_end = self.clock.now() + 0.2
+        with contextlib.suppress(KeyboardInterrupt):
+            self._pump_until(lambda: self.clock.now() >= t_end, None, "")
+        self.stream_enabled = False
+        target = self.modes.land if self.cfg.land_on_exit else self.modes.hold
+        name = self.modes.name(target)
+        self.expected_mode = target
+        try:
+            self.link.set_mode(target)
+            self.event("exit", f"{reason}: zero velocity, then {name}")
+            # As MAVSDK does: the heartbeat must show the mode (1 Hz, so within ~1 s).
+            self._pump_until(lambda: self.mode == target, 3.0, f"for the heartbeat to show {name}")
+        except FlightError as exc:
+            self.event("exit", str(exc), "WARN")
+        except LinkError as exc:
+            self.event("exit", f"{reason}: zero velocity; {name} failed: {exc}", "ERROR")
+
+    def run(self) -> FlightResult:
+        """Prepare, take off (or wait for the pilot), track, stop well; never raises for
+        flight outcomes (they are in the result's exit code and reason)."""
+        self.result_distances: list[float] = []
+        self.result_rewards: list[float] = []
+        self.result_terms: dict[str, list[float]] = {"r_d": [], "r_psi": [], "r_e": []}
+        self.result_uav: list[list[float]] = []
+        self.result_target: list[list[float]] = []
+        self.result_actions: list[list[float]] = []
+        self.result_latency: list[float] = []
+        self.takeoff_wall_s = None
+        code, reason = EXIT_ERROR, "error"
+        try:
+            self.prepare()
+            if self.cfg.takeoff:
+                self.takeoff()
+            else:
+                self.wait_for_pilot()
+            code, reason = self.track()
+        except KeyboardInterrupt:
+            code, reason = EXIT_OK, f"interrupted ({self.stop_request or 'Ctrl-C'})"
+        except (FlightError, LinkError) as exc:
+            code, reason = EXIT_ERROR, str(exc)
+            self.event("error", reason, "ERROR")
+        self.phase = "stopping"
+        if code in (EXIT_OK, EXIT_TARGET_LOST, EXIT_ERROR) and self.estimate is not None:
+            try:
+                self.stop_vehicle(reason)
+            except (LinkError, OSError) as exc:
+                self.event("exit", f"could not stop the vehicle: {exc}", "ERROR")
+        self.event("end", reason, "INFO" if code == EXIT_OK else "WARN")
+        return FlightResult(
+            exit_code=code,
+            reason=reason,
+            autopilot=self.modes.autopilot.value,
+            frame={}
+            if self.frame is None
+            else {
+                "lat": self.frame.origin.lat_deg,
+                "lon": self.frame.origin.lon_deg,
+                "source": self.frame.source,
+            },
+            distances=self.result_distances,
+            rewards=self.result_rewards,
+            terms=self.result_terms,
+            uav=self.result_uav,
+            target=self.result_target,
+            actions=self.result_actions,
+            events=self.events,
+            counters=self.counters,
+            vehicle_time_s=self.clock.now() - getattr(self, "t0", self.clock.now()),
+            wall_time_s=self.wall() - self.wall0,
+            takeoff_wall_s=self.takeoff_wall_s,
+            decision_latency_ms=self.result_latency,
+        )

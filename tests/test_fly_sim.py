@@ -1,0 +1,68 @@
+"""``mavtrack fly --sim``: the README's main job, end to end over real loopback UDP.
+
+One 400-step pursuit episode on the ArduPilot persona at the default speedup: it takes
+off, captures (d < 100 m), holds, stops well (zero velocity, LOITER), and its metrics
+come close to ``mavtrack eval`` on the same task and seed.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from mavtrack.evaluate import evaluate
+from mavtrack.pursuit import PursuitPolicy
+
+pytestmark = pytest.mark.timeout(180)
+
+
+def fly(*args: str, timeout: float = 150) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "mavtrack", "fly", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+@pytest.fixture(scope="module")
+def episode() -> dict:
+    out = fly("--sim", "--seed", "3", "--json")
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
+def test_one_sim_episode_captures_holds_and_stops_well(episode):
+    f = episode["flights"][0]
+    assert episode["policy"] == "pursuit" and episode["autopilot"] == "ardupilot"
+    assert f["reason"] == "completed 400 steps" and f["steps"] == 400
+    m = f["metrics"]
+    assert m["capture_step"] is not None and m["min_distance"] < 100.0  # capture
+    assert m["within_fraction"] > 0.9  # and hold
+    # The frame came from HOME_POSITION, the sim's arena origin.
+    assert f["frame"]["source"] == "HOME_POSITION"
+    kinds = [(e["kind"], e["text"]) for e in f["events"]]
+    assert ("mode", "STABILIZE -> GUIDED") in kinds
+    assert ("mode", "GUIDED -> LOITER") in kinds  # zero velocity, then LOITER
+    assert any(k == "exit" and "zero velocity, then LOITER" in t for k, t in kinds)
+    assert f["invalid_actions"] == 0 and f["failsafe_entries"] == {}
+    # 1 decision per vehicle second; the 20 Hz stream at 20x is 400 sends per wall
+    # second on a shared machine, so only a floor is asserted (docs/fly.md has figures).
+    assert abs(f["decision_rate_hz"] - 1.0) < 0.05
+    assert f["setpoint_rate_hz"] > 8.0
+    # The simulator saw our companion heartbeat as no clash, and flew every setpoint.
+    assert "sysid_clash" not in f["sim"] and "setpoint_ignored" not in f["sim"]
+    assert f["sim"].startswith("stopped (SIGTERM)")
+
+
+def test_the_flight_matches_mavtrack_eval_on_the_same_seed(episode):
+    env = evaluate(PursuitPolicy(), "task1", episodes=1, seed=3).summary
+    m = episode["flights"][0]["metrics"]
+    # Measured at 20x: return 888.6 vs 901.0, capture step 76 vs 74 (seed 1); the gap is
+    # the vehicle's speed ramp (the env's speed jumps) and telemetry timing.
+    assert abs(m["return"] - env["mean_return"]) < 0.1 * abs(env["mean_return"])
+    assert abs(m["capture_step"] - env["capture_step"]) <= 10
+    assert abs(m["mean_distance"] - env["mean_distance"]) < 15.0
