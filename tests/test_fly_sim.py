@@ -54,7 +54,7 @@ def test_one_sim_episode_captures_holds_and_stops_well(episode):
     assert abs(f["decision_rate_hz"] - 1.0) < 0.05
     assert f["setpoint_rate_hz"] > 8.0
     # The simulator saw our companion heartbeat as no clash, and flew every setpoint.
-    assert "sysid_clash" not in f["sim"] and "setpoint_ignored" not in f["sim"]
+    assert "anomalies: none" in f["sim"]  # no sysid_clash, setpoint_ignored, _clipped
     assert f["sim"].startswith("stopped (SIGTERM)")
 
 

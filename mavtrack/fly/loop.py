@@ -20,7 +20,6 @@ whose step 0 is the start.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
 from collections.abc import Callable
@@ -316,11 +315,18 @@ class FlightController:
         wall_s = min(wall_s, self.cfg.status_period_s, 0.2)
         self.link.wait_input(wall_s)
 
-    def _pump_until(self, cond: Callable[[], bool], timeout_t: float | None, what: str) -> None:
-        """Serve the link until ``cond()``; FlightError after ``timeout_t`` vehicle seconds."""
+    def _pump_until(
+        self,
+        cond: Callable[[], bool],
+        timeout_t: float | None,
+        what: str,
+        interruptible: bool = True,
+    ) -> None:
+        """Serve the link until ``cond()``; FlightError after ``timeout_t`` vehicle seconds,
+        KeyboardInterrupt on a stop request (unless not ``interruptible``: when stopping)."""
         deadline = None if timeout_t is None else self.clock.now() + timeout_t
         while not cond():
-            if self.stop_request is not None:
+            if interruptible and self.stop_request is not None:
                 raise KeyboardInterrupt(self.stop_request)
             self._check_heartbeat()
             self._service()
@@ -675,8 +681,7 @@ class FlightController:
         self.stream_enabled = True
         self._send_setpoint(self.stream)
         t_end = self.clock.now() + 0.2
-        with contextlib.suppress(KeyboardInterrupt):
-            self._pump_until(lambda: self.clock.now() >= t_end, None, "")
+        self._pump_until(lambda: self.clock.now() >= t_end, None, "", interruptible=False)
         self.stream_enabled = False
         target = self.modes.land if self.cfg.land_on_exit else self.modes.hold
         name = self.modes.name(target)
@@ -685,7 +690,9 @@ class FlightController:
             self.link.set_mode(target)
             self.event("exit", f"{reason}: zero velocity, then {name}")
             # As MAVSDK does: the heartbeat must show the mode (1 Hz, so within ~1 s).
-            self._pump_until(lambda: self.mode == target, 3.0, f"for the heartbeat to show {name}")
+            self._pump_until(
+                lambda: self.mode == target, 3.0, f"for the heartbeat to show {name}", False
+            )
         except FlightError as exc:
             self.event("exit", str(exc), "WARN")
         except LinkError as exc:
