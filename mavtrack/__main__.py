@@ -2,4 +2,5 @@ import sys
 
 from mavtrack.cli import main
 
-sys.exit(main())
+if __name__ == "__main__":  # a spawned child process (fly's recorder) re-imports this module
+    sys.exit(main())

@@ -407,16 +407,18 @@ class _Signals:
 
 
 def _recorder(args: argparse.Namespace, episode: int, meta: dict[str, Any]):
+    """A :class:`mavtrack.fly.recorder.RecorderProcess` for ``--record/--spawn/--viewer``."""
     if not (args.record or args.spawn or args.viewer):
         return None
-    try:
-        from mavtrack.recording import FlightRecorder
-    except ImportError:
-        raise CLIError("recording needs mavtrack.recording.FlightRecorder") from None
+    from mavtrack.fly.recorder import RecorderProcess
+
     path = args.record
     if path and args.episodes > 1:
         path = str(Path(path).with_suffix("")) + f"-ep{episode}.rrd"
-    return FlightRecorder(path, spawn=args.spawn, connect=args.viewer, meta=meta)
+    try:
+        return RecorderProcess(path, spawn=args.spawn, connect=args.viewer, meta=meta)
+    except RuntimeError as exc:
+        raise FlyFailed(str(exc)) from None
 
 
 def fly_once(

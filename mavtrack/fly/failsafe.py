@@ -122,4 +122,6 @@ class Counters:
     speed_capped: int = 0
     late_decisions: int = 0
     missed_stream_slots: int = 0
+    max_setpoint_gap_s: float = 0.0
+    """Longest vehicle-time gap between two setpoints while tracking and commanding."""
     failsafe_entries: dict[str, int] = field(default_factory=dict)

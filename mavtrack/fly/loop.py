@@ -56,6 +56,16 @@ from sim.tracking import reward_terms as eq9_terms
 
 LANDED_IN_AIR = mavlink.MAV_LANDED_STATE_IN_AIR
 MSG_HOME_POSITION = mavlink.MAVLINK_MSG_ID_HOME_POSITION
+RECORD_TELEMETRY_HZ = 5.0
+"""Measured telemetry rows recorded per vehicle second (between decisions)."""
+USED_MESSAGES = frozenset(
+    getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
+    for name in (
+        "HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "EXTENDED_SYS_STATE", "HOME_POSITION",
+        "COMMAND_ACK", "PARAM_VALUE", "STATUSTEXT", "FOLLOW_TARGET",
+    )
+)  # fmt: skip
+"""What the controller reads; other single-frame UDP datagrams are not even decoded."""
 TIMESTAMPED = frozenset({"GLOBAL_POSITION_INT", "ATTITUDE", "LOCAL_POSITION_NED"})
 
 
@@ -219,7 +229,10 @@ class FlightController:
         self.stream_rate = _Rate()
         self.last_distance: float | None = None
         self.last_input_wall = wall()
+        self._next_rec_t = -math.inf
+        self._last_setpoint_t: float | None = None
         link.add_hook(self._on_message)
+        link.only_parse(set(USED_MESSAGES))
         hb = link.latest("HEARTBEAT")  # the one connect() found
         if hb is not None:
             self._on_heartbeat(hb)
@@ -240,10 +253,10 @@ class FlightController:
                 self.telemetry_t = t
                 if self.estimate is not None:
                     self.estimate.on_global_position(msg, t)
-                    if self.recorder is not None and self.estimate.fix is not None:
-                        f = self.estimate.fix
-                        uav = self.estimate.state_at(t)
-                        self.recorder.log_telemetry(t, uav, f.vn, f.ve)
+                    fix = self.estimate.fix
+                    if self.recorder is not None and fix is not None and t >= self._next_rec_t:
+                        self._next_rec_t = t + 1.0 / RECORD_TELEMETRY_HZ
+                        self.recorder.log_telemetry(t, self.estimate.state_at(t), fix.vn, fix.ve)
             elif kind == "ATTITUDE":
                 if self.estimate is not None:
                     self.estimate.on_attitude(msg, msg.time_boot_ms * 1e-3)
@@ -282,6 +295,10 @@ class FlightController:
         now = self.clock.now()
         self.link.send_velocity(sp.vn, sp.ve, yaw_rad=sp.yaw, time_boot_ms=int(now * 1000))
         self.counters.setpoints += 1
+        if self.phase == "tracking" and self._last_setpoint_t is not None:
+            gap = now - self._last_setpoint_t
+            self.counters.max_setpoint_gap_s = max(self.counters.max_setpoint_gap_s, gap)
+        self._last_setpoint_t = now
         self.stream_rate.add(now)
         self.next_stream_t = now + 1.0 / self.cfg.stream_hz
 
@@ -538,6 +555,7 @@ class FlightController:
             self.stream_enabled = True
         elif not new.commanding:
             self.stream_enabled = False  # stop at once: not one more setpoint
+            self._last_setpoint_t = None
             self.event("failsafe", f"{new.value}: setpoints stopped", "WARN")
         else:
             self.stream = Setpoint.hold(hold_heading)

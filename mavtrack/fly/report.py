@@ -49,6 +49,7 @@ def flight_dict(result: FlightResult, capture_radius_m: float = 100.0) -> dict[s
             "speed_capped": c.speed_capped,
             "late_decisions": c.late_decisions,
             "missed_stream_slots": c.missed_stream_slots,
+            "max_setpoint_gap_s": round(c.max_setpoint_gap_s, 3),
             "failsafe_entries": c.failsafe_entries,
             "decision_compute_ms": {
                 "p50": percentile(result.decision_latency_ms, 50),

@@ -8,6 +8,8 @@ terminal reaches the controller only: it stops the vehicle well, then stops the 
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import signal
 import subprocess
 import sys
@@ -22,6 +24,15 @@ class SimChildConfig:
     speedup: float = 20.0
     autopilot: str = "ardupilot"
     extra_args: list[str] = field(default_factory=list)
+
+
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> None:  # pragma: no cover (runs in the child)
+    """Linux: the child gets SIGTERM if the controller dies without stopping it."""
+    with contextlib.suppress(OSError):
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
 
 
 class SimChild:
@@ -56,6 +67,7 @@ class SimChild:
             stdout=subprocess.DEVNULL,
             stderr=self._log,
             start_new_session=True,
+            preexec_fn=_die_with_parent if sys.platform == "linux" else None,
         )
 
     def alive(self) -> bool:

@@ -19,11 +19,23 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from pymavlink import mavutil
+
 from mavtrack.link.connection import check_udp_port_free, parse_host_port
 from mavtrack.link.identity import Identity
 from sim.mavlink.protocol.client import Ack, ClientTimeout, MavClient, Message
 from sim.mavlink.protocol.dialect import command_name, mavlink, result_name
 from sim.mavlink.protocol.modes import Autopilot, ModeTable, mode_table
+
+
+def frame_msgid(data: bytes) -> int | None:
+    """The message id of a datagram that holds exactly one MAVLink frame, else None."""
+    if len(data) >= 12 and data[0] == 0xFD:  # MAVLink 2 (signed when incompat bit 0)
+        size = 12 + data[1] + (13 if data[2] & 1 else 0)
+        return data[7] | data[8] << 8 | data[9] << 16 if size == len(data) else None
+    if len(data) >= 8 and data[0] == 0xFE:  # MAVLink 1
+        return data[5] if 8 + data[1] == len(data) else None
+    return None
 
 
 class LinkError(RuntimeError):
@@ -102,6 +114,28 @@ class CompanionLink(MavClient):
         if self.identity.sysid is None:
             self._set_source_system(self.vehicle_sysid)
         return hb
+
+    def only_parse(self, msg_ids: set[int]) -> None:
+        """UDP: drop datagrams of one frame whose message id is not in ``msg_ids`` before
+        pymavlink decodes them (its pure-Python decode is most of a busy link's cost).
+        Datagrams holding several frames, and serial or TCP streams, are all parsed."""
+        if not isinstance(self.conn, mavutil.mavudp):
+            return
+        recv = self.conn.recv
+        wanted = frozenset(msg_ids)
+
+        def filtered(n: int | None = None) -> bytes | str:
+            while True:
+                data = recv(n)
+                if not data:
+                    return data
+                msgid = frame_msgid(data)
+                if msgid is None or msgid in wanted:
+                    return data
+                self.skipped += 1
+
+        self.skipped = 0
+        self.conn.recv = filtered
 
     def add_hook(self, fn: Callable[[Message], None]) -> None:
         """Call ``fn(msg)`` for every message parsed from now on (all systems)."""
