@@ -1,8 +1,10 @@
 """``mavtrack fly --sim``: the README's main job, end to end over real loopback UDP.
 
-One 400-step pursuit episode on the ArduPilot persona at the default speedup: it takes
-off, captures (d < 100 m), holds, stops well (zero velocity, LOITER), and its metrics
-come close to ``mavtrack eval`` on the same task and seed.
+One pursuit episode on the ArduPilot persona: it takes off, captures (d < 100 m), holds,
+stops well (zero velocity, LOITER), and its metrics come close to ``mavtrack eval`` on
+the same task, seed and steps. 200 steps at 10x (about 25 s; the README's default run,
+400 steps at 20x, is measured in docs/fly.md): on a loaded 2-core machine 20x sometimes
+starves a process for more than the 1 s (vehicle time) telemetry failsafe.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from mavtrack.evaluate import evaluate
 from mavtrack.pursuit import PursuitPolicy
 
 pytestmark = pytest.mark.timeout(180)
+STEPS = 200
 
 
 def fly(*args: str, timeout: float = 150) -> subprocess.CompletedProcess:
@@ -30,7 +33,7 @@ def fly(*args: str, timeout: float = 150) -> subprocess.CompletedProcess:
 
 @pytest.fixture(scope="module")
 def episode() -> dict:
-    out = fly("--sim", "--seed", "3", "--json")
+    out = fly("--sim", "--seed", "3", "--steps", str(STEPS), "--speedup", "10", "--json")
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout)
 
@@ -38,7 +41,7 @@ def episode() -> dict:
 def test_one_sim_episode_captures_holds_and_stops_well(episode):
     f = episode["flights"][0]
     assert episode["policy"] == "pursuit" and episode["autopilot"] == "ardupilot"
-    assert f["reason"] == "completed 400 steps" and f["steps"] == 400
+    assert f["reason"] == f"completed {STEPS} steps" and f["steps"] == STEPS
     m = f["metrics"]
     assert m["capture_step"] is not None and m["min_distance"] < 100.0  # capture
     assert m["within_fraction"] > 0.9  # and hold
@@ -60,9 +63,9 @@ def test_one_sim_episode_captures_holds_and_stops_well(episode):
 
 
 def test_the_flight_matches_mavtrack_eval_on_the_same_seed(episode):
-    env = evaluate(PursuitPolicy(), "task1", episodes=1, seed=3).summary
+    env = evaluate(PursuitPolicy(), "task1", episodes=1, seed=3, steps=STEPS).summary
     m = episode["flights"][0]["metrics"]
-    # Measured at 20x: return 888.6 vs 901.0, capture step 76 vs 74 (seed 1); the gap is
+    # 400 steps at 20x, seed 1: return 888.6 vs 901.0, capture step 76 vs 74; the gap is
     # the vehicle's speed ramp (the env's speed jumps) and telemetry timing.
     assert abs(m["return"] - env["mean_return"]) < 0.1 * abs(env["mean_return"])
     assert abs(m["capture_step"] - env["capture_step"]) <= 10

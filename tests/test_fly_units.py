@@ -90,12 +90,14 @@ def test_target_fixes_follow_ap_follow_rules():
 def test_vehicle_time_interpolates_by_wall_time_times_speedup():
     wall = [100.0]
     clock = VehicleClock(speedup=20.0, wall=lambda: wall[0])
-    clock.observe(5000)
+    assert clock.observe(5000)  # the first stamp
     assert clock.now() == pytest.approx(5.0)
     wall[0] += 0.05  # 50 ms wall = 1 s of vehicle time at 20x
     assert clock.now() == pytest.approx(6.0)
-    clock.observe(5900)  # a stamp behind the estimate: time never runs backwards
-    assert clock.now() == pytest.approx(6.0)
+    # A vehicle that runs slower than its nominal speedup: the newest stamp wins, so the
+    # age of fresh telemetry stays the wall time since it came, times the speedup.
+    assert not clock.observe(5900)
+    assert clock.now() == pytest.approx(5.9)
     wall[0] += 0.01
     assert clock.now() == pytest.approx(6.1)
     assert clock.wall_until(7.1) == pytest.approx(0.05)

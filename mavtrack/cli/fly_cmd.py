@@ -513,6 +513,9 @@ def _run(args: argparse.Namespace) -> int:
             results = [fly_once(args, config, policy, device, out, signals, 0)]
     rp = config.reward_params
     code = next((r.exit_code for r in results if r.exit_code != 0), 0)
+    for r in results:
+        if r.exit_code == 1:  # a runtime error: said on stderr also with --json
+            print(f"mavtrack fly: error: {r.reason}", file=sys.stderr)
     if args.json:
         flights = [flight_dict(r, rp.capture_radius_m) for r in results]
         for f, r in zip(flights, results, strict=True):

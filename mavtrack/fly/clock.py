@@ -5,15 +5,18 @@ controller interpolates by wall time times the known speedup (1 on a real vehicl
 ``mavtrack sim --speedup K``), so decisions, the setpoint stream and the failsafe timers
 mean the same vehicle seconds at any speedup. When telemetry stops, the estimate keeps
 running on the wall clock, which is what lets a stale-telemetry timer fire at all.
+
+Each stamp re-anchors the estimate, also when it is a little behind (a simulator that
+falls behind its nominal speedup on a loaded machine): the age of the newest telemetry
+is then the wall time since it arrived times the speedup, never the vehicle's lag
+accumulated. So the estimate may step back by that lag; nothing in the controller needs
+it to be monotonic.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-
-REBOOT_JUMP_S = 5.0
-"""A stamp this far behind the estimate means the vehicle rebooted: re-anchor there."""
 
 
 class VehicleClock:
@@ -26,28 +29,23 @@ class VehicleClock:
         self.wall = wall
         self._anchor_vehicle_s: float | None = None
         self._anchor_wall_s = wall()
-        self._last_s = 0.0
         self.stamps = 0
 
     @property
     def anchored(self) -> bool:
         return self._anchor_vehicle_s is not None
 
-    def observe(self, time_boot_ms: int) -> None:
-        """A telemetry stamp from the vehicle, received now."""
-        stamp_s = time_boot_ms * 1e-3
-        now_wall = self.wall()
-        if self._anchor_vehicle_s is not None and stamp_s < self._last_s - REBOOT_JUMP_S:
-            self._last_s = stamp_s  # reboot: time starts again
-        self._anchor_vehicle_s, self._anchor_wall_s = stamp_s, now_wall
+    def observe(self, time_boot_ms: int) -> bool:
+        """A telemetry stamp from the vehicle, received now; True for the first one."""
+        first = self._anchor_vehicle_s is None
+        self._anchor_vehicle_s, self._anchor_wall_s = time_boot_ms * 1e-3, self.wall()
         self.stamps += 1
+        return first
 
     def now(self) -> float:
-        """Vehicle seconds now; never decreases (between reboots)."""
+        """Vehicle seconds now: the last stamp plus the wall time since, times the speedup."""
         base = 0.0 if self._anchor_vehicle_s is None else self._anchor_vehicle_s
-        est = base + (self.wall() - self._anchor_wall_s) * self.speedup
-        self._last_s = max(self._last_s, est)
-        return self._last_s
+        return base + (self.wall() - self._anchor_wall_s) * self.speedup
 
     def wall_until(self, vehicle_s: float) -> float:
         """Wall seconds until the estimate reaches ``vehicle_s`` (0 if already past)."""

@@ -233,6 +233,9 @@ class FlightController:
         self._last_setpoint_t: float | None = None
         link.add_hook(self._on_message)
         link.only_parse(set(USED_MESSAGES))
+        stamped = [m for t in TIMESTAMPED if (m := link.latest(t)) is not None]
+        if stamped:  # anchor vehicle time on what connect() already received
+            self.clock.observe(max(stamped, key=lambda m: m._timestamp).time_boot_ms)
         hb = link.latest("HEARTBEAT")  # the one connect() found
         if hb is not None:
             self._on_heartbeat(hb)
@@ -244,8 +247,8 @@ class FlightController:
         src, comp, kind = msg.get_srcSystem(), msg.get_srcComponent(), msg.get_type()
         link = self.link
         if src == link.vehicle_sysid and comp == link.vehicle_compid:
-            if kind in TIMESTAMPED:
-                self.clock.observe(msg.time_boot_ms)
+            if kind in TIMESTAMPED and self.clock.observe(msg.time_boot_ms):
+                self.heartbeat_t = self.clock.now()  # a heartbeat came before the first stamp
             if kind == "HEARTBEAT":
                 self._on_heartbeat(msg)
             elif kind == "GLOBAL_POSITION_INT":
@@ -596,7 +599,8 @@ class FlightController:
             if fs is Failsafe.OVERRIDE and not cfg.failsafe.resume_on_guided:
                 mode = "-" if self.mode is None else self.modes.name(self.mode)
                 return EXIT_OVERRIDE, f"pilot override (mode {mode})"
-            if fs is Failsafe.TARGET_LOST and now - self.failsafe_since >= cfg.failsafe.lost_hold_s:
+            lost_for = self.tracker.age_s(now) - cfg.failsafe.target_timeout_s
+            if fs is Failsafe.TARGET_LOST and lost_for >= cfg.failsafe.lost_hold_s:
                 return EXIT_TARGET_LOST, (f"target lost for {self.tracker.age_s(now):.1f} s")
             if now >= next_decision:
                 wall_in = self.wall()
