@@ -151,6 +151,7 @@ class FlightResult:
     events: list[Event] = field(default_factory=list)
     counters: Counters = field(default_factory=Counters)
     vehicle_time_s: float = 0.0
+    """Vehicle seconds tracked: t_0 to the end of the last decision step."""
     wall_time_s: float = 0.0
     takeoff_wall_s: float | None = None
     decision_latency_ms: list[float] = field(default_factory=list)
@@ -231,6 +232,9 @@ class FlightController:
         self.last_input_wall = wall()
         self._next_rec_t = -math.inf
         self._last_setpoint_t: float | None = None
+        self.airborne_t: float | None = None
+        self.tracked_s = 0.0
+        self.track_t0: float | None = None
         link.add_hook(self._on_message)
         link.only_parse(set(USED_MESSAGES))
         stamped = [m for t in TIMESTAMPED if (m := link.latest(t)) is not None]
@@ -426,11 +430,15 @@ class FlightController:
         self._pump_until(lambda: self.estimate.fix is not None, 10.0, "waiting for a position fix")
 
     def _airborne(self) -> bool:
+        """At the tracking altitude (within 1 m) and no longer climbing; notes the fix's
+        time, which is the episode's t_0 (``mavtrack sim`` starts its target then)."""
         fix = self.estimate.fix if self.estimate else None
         if fix is None:
             return False
-        high = fix.rel_alt_m >= self.cfg.altitude_m - 1.0
-        return high and self.landed_state in (None, LANDED_IN_AIR)
+        done = fix.rel_alt_m >= self.cfg.altitude_m - 1.0 and abs(fix.climb_m_s) < 0.2
+        if done and self.airborne_t is None:
+            self.airborne_t = fix.t_s
+        return done
 
     def takeoff(self) -> None:
         """Mode, arm, climb to the tracking altitude; every ACK checked."""
@@ -466,6 +474,7 @@ class FlightController:
         self._pump_until(self._airborne, timeout, f"climbing to {alt:g} m")
         if modes.autopilot is Autopilot.PX4:
             self._px4_enter_offboard()
+        self.track_t0 = self.airborne_t
         self.takeoff_wall_s = self.wall() - wall_start
         self.event(
             "airborne",
@@ -499,18 +508,20 @@ class FlightController:
             what=f"takeoff to {alt:g} m",
             tries=1,
         )
-
-    def _px4_enter_offboard(self) -> None:
-        """Stream setpoints (> 2 Hz) for 1 s first, then OFFBOARD (PX4 refuses it before)."""
+        # The offboard signal PX4 wants before OFFBOARD: hold setpoints from now on (PX4
+        # ignores them in AUTO.TAKEOFF).
         self.stream = Setpoint.hold(self.estimate.heading_rad)
         self.stream_enabled = True
-        t_end = self.clock.now() + 1.0
-        self._pump_until(lambda: self.clock.now() >= t_end, None, "")
+
+    def _px4_enter_offboard(self) -> None:
+        """OFFBOARD once at altitude; the hold stream runs since the takeoff (PX4 refuses
+        OFFBOARD without it). An ACCEPTED ACK counts as the mode until the next heartbeat
+        says otherwise, so tracking starts at once."""
         self.expected_mode = self.modes.offboard
         self.link.set_mode(self.modes.offboard)
-        self._pump_until(
-            lambda: self.mode == self.modes.offboard, 3.0, "for the heartbeat to show OFFBOARD"
-        )
+        old = "-" if self.mode is None else self.modes.name(self.mode)
+        self.mode = self.modes.offboard
+        self.event("mode", f"{old} -> {self.modes.name(self.mode)} (ACKed)")
 
     def wait_for_pilot(self) -> None:
         """Without ``--takeoff``: armed, airborne and in GUIDED/OFFBOARD, set by the pilot."""
@@ -571,7 +582,8 @@ class FlightController:
         self.phase = "tracking"
         cfg, dt = self.cfg, self.cfg.decision_period_s
         self.policy.reset(1)
-        t0 = self.clock.now()
+        now = self.clock.now()
+        t0 = self.track_t0 if self.track_t0 is not None and now - self.track_t0 < 0.5 * dt else now
         self.t0 = t0
         self.event("tracking", f"start: {cfg.steps or 'unlimited'} steps of {dt:g} s")
         next_decision = t0
@@ -634,6 +646,7 @@ class FlightController:
                     sp = None
                 self.counters.decisions += 1
                 self.decision_rate.add(now)
+                self.tracked_s = tk + dt - t0
                 if sp is not None and fs.commanding:
                     self.stream = sp
                     self._send_setpoint(sp)
@@ -770,7 +783,7 @@ class FlightController:
             actions=self.result_actions,
             events=self.events,
             counters=self.counters,
-            vehicle_time_s=self.clock.now() - getattr(self, "t0", self.clock.now()),
+            vehicle_time_s=self.tracked_s,
             wall_time_s=self.wall() - self.wall0,
             takeoff_wall_s=self.takeoff_wall_s,
             decision_latency_ms=self.result_latency,

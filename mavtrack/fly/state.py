@@ -56,6 +56,7 @@ class Fix:
     ve: float
     rel_alt_m: float
     hdg_rad: float | None
+    climb_m_s: float = 0.0
 
 
 class VehicleEstimate:
@@ -72,7 +73,8 @@ class VehicleEstimate:
             return  # no fix (ArduPilot sends zeros before GPS lock)
         x, y = self.frame.xy(msg.lat, msg.lon)
         hdg = None if msg.hdg == 65535 else math.radians(msg.hdg / 100.0)
-        self.fix = Fix(t_s, x, y, msg.vx / 100.0, msg.vy / 100.0, msg.relative_alt / 1000.0, hdg)
+        alt = msg.relative_alt / 1000.0
+        self.fix = Fix(t_s, x, y, msg.vx / 100.0, msg.vy / 100.0, alt, hdg, -msg.vz / 100.0)
 
     def on_attitude(self, msg, t_s: float) -> None:
         if math.isfinite(msg.yaw):
