@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-import json
+import dataclasses
+import os
 from pathlib import Path
 
 import pytest
@@ -66,7 +67,7 @@ def test_sequential_run_resumes_and_reports(tmp_path: Path, capsys):
     assert main(["experiment", "report", str(out)]) == 0
     text = capsys.readouterr().out
     assert "Table 2" in text and "847.24" in text and "Table 5" in text
-    other = spec_from_dict({**json.loads((out / "spec.json").read_text())["spec"], "trials": 1})
+    other = dataclasses.replace(spec, trials=1)
     with pytest.raises(ValueError, match="another spec"):
         run_experiment(other, out, backend="sequential")
 
@@ -79,7 +80,10 @@ def test_stacked_baselines_evaluate_every_member(tmp_path: Path):
     assert td3[0]["eval"]["mean_return"] != td3[1]["eval"]["mean_return"]
 
 
-@pytest.mark.skipif(not ray_available(), reason="Ray not installed (extra 'ray')")
+@pytest.mark.skipif(
+    not ray_available() and not os.environ.get("CI"),
+    reason="Ray not installed (extra 'ray'); CI installs it and runs this",
+)
 def test_ray_backend_matches_sequential(tmp_path: Path):
     spec = load_spec(TINY)
     seq = run_experiment(spec, tmp_path / "seq", backend="sequential")
