@@ -61,6 +61,10 @@ def test_sequential_run_resumes_and_reports(tmp_path: Path, capsys):
     summary = run_experiment(spec, out, backend="sequential")
     _check(summary, spec)
     stamp = (out / "meta/t0/result.json").stat().st_mtime_ns
+    # A job killed before its first checkpoint left only a metrics.csv: it starts over.
+    killed = out / "finetune/task1/ddpg/t1"
+    for name in ("result.json", "checkpoint.pt", "policy.pt", "policy.npz"):
+        (killed / name).unlink(missing_ok=True)
     seen = []
     run_experiment(spec, out, backend="sequential", on_done=lambda j, s: seen.append(s))
     assert (out / "meta/t0/result.json").stat().st_mtime_ns == stamp  # skipped, not rerun

@@ -157,6 +157,8 @@ def run_job(job: Job, root: str, spec: ExperimentSpec, _dep: Any = None) -> list
             num_seeds=job.num_seeds,
         )
         resume = (out / "checkpoint.pt").exists()
+        if not resume:  # killed before its first checkpoint: nothing to keep
+            (out / "metrics.csv").unlink(missing_ok=True)
         Trainer(cfg, resume=resume).run(progress=False)
         curves = _training_curves(out / "metrics.csv", job.num_seeds)
         ckpt = out / "checkpoint.pt"
