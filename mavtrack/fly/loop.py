@@ -761,7 +761,7 @@ class FlightController:
         if code in (EXIT_OK, EXIT_TARGET_LOST, EXIT_ERROR) and self.estimate is not None:
             try:
                 self.stop_vehicle(reason)
-            except (LinkError, OSError) as exc:
+            except (FlightError, LinkError, OSError) as exc:  # e.g. the heartbeat lost meanwhile
                 self.event("exit", f"could not stop the vehicle: {exc}", "ERROR")
         self.event("end", reason, "INFO" if code == EXIT_OK else "WARN")
         return FlightResult(
