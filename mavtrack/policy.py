@@ -1,15 +1,20 @@
 """The policy interface every controller implements, and ``load_policy`` by name or path.
 
+Loading a ``.npz`` policy or a built-in never imports torch; checkpoints need it.
+
 A policy maps a batch of Eq. 4 observations ``(N, 6)`` to actions in [-1, 1]^2 ``(N, 2)``.
 Stateful policies (the pursuit baseline) reset at each episode start.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+
+from sim.tracking import ObservationScales
 
 
 @runtime_checkable
@@ -52,12 +57,61 @@ class HoldPolicy:
 
 
 BUILTIN_POLICIES = ("pursuit", "random", "hold")
+POLICIES_ENV = "MAVTRACK_POLICIES"
+"""Environment variable naming the folder of shipped policies (default :func:`policies_dir`)."""
+
+
+def policies_dir() -> Path:
+    """The folder of shipped policies: ``$MAVTRACK_POLICIES``, else ``policies/`` at the top
+    of the source tree (beside the ``mavtrack`` package, as in an editable install)."""
+    env = os.environ.get(POLICIES_ENV)
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parent.parent / "policies"
+
+
+def shipped_policies(folder: Path | None = None) -> dict[str, Path]:
+    """Shipped policies by name (file stem), e.g. ``{"meta-td3": .../meta-td3.npz}``."""
+    folder = policies_dir() if folder is None else folder
+    if not folder.is_dir():
+        return {}
+    return {p.stem: p for p in sorted(folder.glob("*.npz"))}
+
+
+def find_shipped(name: str, folder: Path | None = None) -> Path | None:
+    """The shipped policy ``name``: an exact stem, or the one stem starting ``name-``
+    (``meta`` finds ``meta-td3.npz``). None if there is none; ValueError if ambiguous."""
+    shipped = shipped_policies(folder)
+    if name in shipped:
+        return shipped[name]
+    hits = [s for s in shipped if s.startswith(f"{name}-")]
+    if len(hits) > 1:
+        raise ValueError(f"policy name {name!r} is ambiguous: {', '.join(hits)}")
+    return shipped[hits[0]] if hits else None
+
+
+def policy_scales(policy: Policy) -> ObservationScales:
+    """The observation scales and UAV limits ``policy`` expects (Eqs. 4-5).
+
+    A policy loaded from a ``policy.npz`` (or the pursuit baseline) carries its own
+    ``scales``; the others (random, hold, torch files) get the defaults the env uses. A
+    controller normalises its observations and scales actions with these, exactly as in
+    training.
+    """
+    scales = getattr(policy, "scales", None)
+    return scales if isinstance(scales, ObservationScales) else ObservationScales()
 
 
 def load_policy(spec: str, seed: int | None = None) -> Policy:
-    """A policy from a built-in name (``pursuit``, ``random``, ``hold``) or a file path.
+    """A policy from a built-in name, a shipped policy's name, or a file.
 
-    A path may be a training checkpoint or an exported policy (``mavtrack train``).
+    - ``pursuit``, ``random``, ``hold``: the built-ins;
+    - a path to a ``.npz`` policy (:mod:`mavtrack.npz_policy`; torch is not imported);
+    - a path to a training checkpoint or ``policy.pt`` (needs torch); ``FILE#K`` picks
+      member K of a stacked ``--num-seeds`` run (default 0);
+    - a name in :func:`policies_dir` (``meta`` or ``meta-td3`` for ``meta-td3.npz``).
+
+    Raises ValueError with the reason (unknown name, corrupt or mismatched file).
     """
     if spec == "pursuit":
         from mavtrack.pursuit import PursuitPolicy
@@ -67,11 +121,38 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
         return RandomPolicy(seed)
     if spec == "hold":
         return HoldPolicy()
-    path = Path(spec)
+    path_str, member = split_member(spec)
+    path = Path(path_str)
     if not path.exists():
-        raise ValueError(
-            f"unknown policy {spec!r}: not one of {', '.join(BUILTIN_POLICIES)} and no such file"
-        )
+        bare = member is None and "/" not in spec and os.sep not in spec
+        shipped = find_shipped(spec) if bare else None
+        if shipped is None:
+            folder, names = policies_dir(), sorted(shipped_policies())
+            where = f"{', '.join(names)} in {folder}" if names else f"none found in {folder}"
+            raise ValueError(
+                f"unknown policy {spec!r}: not a built-in ({', '.join(BUILTIN_POLICIES)}), "
+                f"no such file, and not a shipped policy ({where})"
+            )
+        path = shipped
+    if path.suffix == ".npz":
+        from mavtrack.npz_policy import load_npz_policy
+
+        pol = load_npz_policy(path)
+        held = pol.meta.get("member")
+        if member is not None and member != (held or 0):
+            raise ValueError(
+                f"{path}: a policy.npz holds one actor (member {held or 0}), not member {member}"
+            )
+        return pol
     from mavtrack.learn.export import policy_from_file
 
-    return policy_from_file(path)
+    return policy_from_file(path, member)
+
+
+def split_member(spec: str) -> tuple[str, int | None]:
+    """``"FILE#K"`` -> ``("FILE", K)``; anything else (or a file that exists under the
+    whole name) -> ``(spec, None)``."""
+    head, sep, k = spec.rpartition("#")
+    if not sep or Path(spec).exists() or not k.isdigit():
+        return spec, None
+    return head, int(k)

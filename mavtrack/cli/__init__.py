@@ -12,7 +12,16 @@ import sys
 
 from mavtrack import __version__
 
-SUBCOMMANDS: tuple[str, ...] = ("fly", "eval", "tasks", "sim", "train", "experiment", "replay")
+SUBCOMMANDS: tuple[str, ...] = (
+    "fly",
+    "eval",
+    "tasks",
+    "sim",
+    "train",
+    "export",
+    "experiment",
+    "replay",
+)
 """Modules under ``mavtrack.cli`` (named ``<cmd>_cmd``), in the order ``--help`` lists them."""
 
 

@@ -206,6 +206,7 @@ def run(args: argparse.Namespace) -> int:
     trainer.run(progress=not args.no_progress)
     print(f"checkpoint: {trainer.out / CHECKPOINT_NAME}")
     print(f"policy:     {trainer.out / POLICY_NAME}")
+    print(f"torch-free: {(trainer.out / POLICY_NAME).with_suffix('.npz')}")
     print(f"metrics:    {trainer.metrics_path}")
     return 0
 

@@ -50,12 +50,15 @@ def load_file(path: str | Path, expect: str | None = None) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: no such file")
+    if path.stat().st_size == 0:
+        raise CheckpointError(f"{path}: empty file, not a mavtrack checkpoint or policy")
     try:
         obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for damaged zips and pickles
+        first = (str(exc).strip().splitlines() or ["(no message)"])[0][:200]
         raise CheckpointError(
             f"{path}: not a readable mavtrack checkpoint or policy (corrupt or truncated?): "
-            f"{type(exc).__name__}: {str(exc).strip().splitlines()[0][:200]}"
+            f"{type(exc).__name__}: {first}"
         ) from None
     if not isinstance(obj, dict) or obj.get("format") not in (CHECKPOINT_FORMAT, POLICY_FORMAT):
         raise CheckpointError(f"{path}: not a mavtrack checkpoint or policy file")

@@ -13,7 +13,9 @@ Per run folder ``runs/NAME``:
   per second of episode wall time, ``loop_updates_per_s``);
 - ``checkpoint.pt``: written atomically every ``checkpoint_every`` episodes and at the
   end, holding nets, optimisers, replay buffers, generator states and the config;
-- ``policy.pt``: the exported actor at the end (``mavtrack eval --policy``).
+- ``policy.pt``: the exported actor at the end (``mavtrack eval --policy``);
+- ``policy.npz``: the same actor with its metadata, loadable without torch
+  (:mod:`mavtrack.npz_policy`, docs/policies.md).
 
 Checkpoints are taken at episode boundaries and env seeds derive from (seed, episode),
 so ``resume=True`` continues exactly where the last checkpoint stood: ``metrics.csv``
@@ -43,7 +45,7 @@ from mavtrack.learn.checkpoint import (
     load_file,
 )
 from mavtrack.learn.config import TrainConfig, make_agent_config
-from mavtrack.learn.export import export_policy, weights_from_file
+from mavtrack.learn.export import export_npz, export_policy, run_provenance, weights_from_file
 from mavtrack.learn.machine import free_cores, has_amx_bf16, pick_threads, usable_cores
 from mavtrack.learn.meta_td3 import MetaTD3, MetaTD3Config
 from mavtrack.learn.nets import ACT_DIM, OBS_DIM
@@ -59,6 +61,7 @@ SPEED_ONLY: frozenset[str] = frozenset({"compile", "bf16"})
 algorithm)."""
 CHECKPOINT_NAME = "checkpoint.pt"
 POLICY_NAME = "policy.pt"
+POLICY_NPZ_NAME = "policy.npz"
 METRICS_NAME = "metrics.csv"
 METRIC_COLUMNS: tuple[str, ...] = (
     "episode",
@@ -239,6 +242,7 @@ class Trainer:
                 "warmup_with_policy": self.warmup_with_policy,
                 "agent": self.agent.state_dict(),
                 "buffer": self.buffer.state_dict(),
+                "provenance": run_provenance(self.tasks),
             },
             self.ckpt_path,
         )
@@ -335,6 +339,7 @@ class Trainer:
         if not self.ckpt_path.exists():  # episodes == episodes_done at start
             self.save_checkpoint()
         export_policy(self.ckpt_path, self.out / POLICY_NAME)
+        export_npz(self.ckpt_path, self.out / POLICY_NPZ_NAME)
         return self.ckpt_path
 
 
