@@ -42,8 +42,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--policy",
         default="pursuit",
-        help=f"built-in ({', '.join(BUILTIN_POLICIES)}) or a checkpoint / exported policy "
-        "file (default: pursuit)",
+        help=f"built-in ({', '.join(BUILTIN_POLICIES)}), a shipped policy's name (e.g. meta), "
+        "a policy.npz, or a checkpoint / policy.pt; FILE#K is member K of a --num-seeds run "
+        "(default: pursuit; docs/policies.md)",
     )
     p.add_argument(
         "--task",
