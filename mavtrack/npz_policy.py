@@ -26,12 +26,10 @@ from typing import Any
 import numpy as np
 
 from sim.dynamics import Limits
-from sim.tracking import OBS_DIM, ObservationScales
+from sim.tracking import ACT_DIM, OBS_DIM, ObservationScales, scale_action
 
 NPZ_FORMAT = "mavtrack-policy-npz"
 NPZ_VERSION = 1
-ACT_DIM = 2
-"""a = [omega, n] (Eq. 5)."""
 META_KEY = "meta"
 REQUIRED_META: tuple[str, ...] = (
     "format",
@@ -201,9 +199,8 @@ class NumpyActorPolicy:
 
     def scale_action(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Actions in [-1, 1]^2 as (omega rad/s, n m/s^2) with the file's limits (Eq. 5)."""
-        a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
         lim = self.scales.limits
-        return a[..., 0] * lim.turn_rate_max, a[..., 1] * lim.accel_max
+        return scale_action(action, lim.turn_rate_max, lim.accel_max)
 
 
 def load_npz_policy(path: str | Path) -> NumpyActorPolicy:

@@ -38,9 +38,10 @@ from mavtrack.policy import (
     policy_scales,
 )
 from mavtrack.pursuit import PursuitPolicy
+from mavtrack.vector_env import TrackingVectorEnv
 from sim.dynamics import Limits
 from sim.tasks import get_task
-from sim.tracking import ObservationScales
+from sim.tracking import ObservationScales, observation
 
 SMALL = dict(hidden=(32, 24), batch_size=32, learning_starts=20, buffer_size=2000)
 
@@ -151,6 +152,11 @@ def test_scales_come_from_the_training_task(tmp_path: Path) -> None:
     assert policy_scales(pol) == ObservationScales(limits=slow.uav_limits)
     omega, n = pol.scale_action(np.array([[1.0, -1.0]]))
     assert (omega[0], n[0]) == (2.0, -1.5)
+    # ... which are the scales the env normalised this task's observations with
+    env = TrackingVectorEnv(tasks=[str(tmp_path / "slow.toml")])
+    obs, _ = env.reset(seed=[0])
+    np.testing.assert_array_equal(obs, observation(env.world.uav, env.world.target, pol.scales))
+    assert obs[0, 3] != observation(env.world.uav, env.world.target)[0, 3]  # speed term
     # a checkpoint from before provenance: the scales come from resolving its tasks
     obj = load_file(t.ckpt_path)
     del obj["provenance"]

@@ -43,9 +43,9 @@ def _member(state: dict[str, torch.Tensor], groups: int, agents: int, index: int
 def task_scales(tasks: Sequence[Task]) -> ObservationScales | None:
     """The observation scales and UAV limits a run on ``tasks`` used (Eqs. 4-5).
 
-    Observations of every task are normalised with the default position and distance
-    scales; speed and the action scale come from the task's UAV limits. None when the
-    tasks disagree on their UAV limits (one policy file holds one set).
+    As in :class:`sim.world.TrackingWorld`: the default position and distance scales,
+    and the task's UAV limits for speed (Eq. 4) and the action scale (Eq. 5). None when
+    the tasks disagree on their UAV limits (one policy file holds one set).
     """
     limits = {t.uav_limits for t in tasks}
     if len(limits) != 1:
