@@ -345,8 +345,11 @@ def test_eval_npz_gives_the_metrics_of_pt(
         for k, v in a.items():
             if k == "policy":
                 continue
-            if isinstance(v, float):  # float32 matmuls in another order: ~1e-6 apart
-                assert v == pytest.approx(b[k], rel=1e-4, abs=1e-6), k
+            # Float32 products in another order differ by ~1e-7 per action; in closed loop
+            # a hovering UAV (speed 0) lets its heading drift by such steps, so returns
+            # agree to ~1e-4 relative, not bit for bit (docs/policies.md).
+            if isinstance(v, float):
+                assert v == pytest.approx(b[k], rel=1e-3, abs=1e-6), k
             else:
                 assert v == b[k], k
     # member K of a stacked run evaluates with FILE#K, as the .npz of that member
@@ -359,7 +362,7 @@ def test_eval_npz_gives_the_metrics_of_pt(
         npz = export_npz(path, tmp_path / f"{k}.npz", member=k)
         assert main(["eval", "--policy", str(npz), *argv]) == 0
         assert json.loads(capsys.readouterr().out)["mean_return"] == pytest.approx(
-            pt["mean_return"], rel=1e-4
+            pt["mean_return"], rel=1e-3
         )
     assert main(["eval", "--policy", f"{path}#3", "--episodes", "1"]) == 2
     assert "member 3 out of range" in capsys.readouterr().err
