@@ -2,10 +2,10 @@
 
 Every cell is mean ± std over trials (population std, ``np.std``) of a per-trial number:
 
-- Table 2, two readings: ``eval`` is the final policy's mean return on the held-out
-  evaluation seeds (the column we compare with the paper: its policies are evaluated
-  after training); ``train`` is the converged training return
-  (:func:`mavtrack.metrics.converged_return`, the Figs. 8/10/12 plateau).
+- Table 2, two readings (``docs/metrics.md``): the converged training return
+  (:func:`mavtrack.metrics.converged_return`, the Figs. 8/10/12 plateau, the reading that
+  compares with the paper's Table 2), and the final policy's mean return on the held-out
+  evaluation seeds (the paper's numbers are printed beside it for scale).
 - Table 3: minimum distance of the evaluation episodes (``min_distance``).
 - Table 4: ``steady_fluctuation`` (our reading, the steady-state window), with the
   after-capture ``fluctuation`` beside it.
@@ -143,11 +143,12 @@ def report(summary: dict[str, Any]) -> str:
         "",
     ]
     out += _table(
-        "Table 2 — average return, final policy on held-out seeds (compare with the paper)",
+        "Table 2 — average return of the final policy on held-out seeds",
         tests, arms, groups, ev("mean_return"), PAPER["table2"],
     )  # fmt: skip
     out += _table(
-        "Table 2 — converged training return (last 10 % of training episodes)",
+        "Table 2 — converged training return, last 10 % of training episodes "
+        "(the reading that compares with the paper)",
         tests, trained, groups, lambda r: converged_return(r["curve"]), None,
     )  # fmt: skip
     out += _table(
