@@ -106,7 +106,8 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
     """A policy from a built-in name, a shipped policy's name, or a file.
 
     - ``pursuit``, ``random``, ``hold``: the built-ins;
-    - a path to a ``.npz`` policy (:mod:`mavtrack.npz_policy`; torch is not imported);
+    - a path to a ``.npz`` policy (:mod:`mavtrack.npz_policy`; torch is not imported), or
+      to a residual policy ``.npz`` (:mod:`mavtrack.residual`, also torch-free);
     - a path to a training checkpoint or ``policy.pt`` (needs torch); ``FILE#K`` picks
       member K of a stacked ``--num-seeds`` run (default 0);
     - a name in :func:`policies_dir` (``meta`` or ``meta-td3`` for ``meta-td3.npz``).
@@ -135,6 +136,10 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
             )
         path = shipped
     if path.suffix == ".npz":
+        from mavtrack.residual import is_residual_file, load_residual
+
+        if is_residual_file(path):
+            return load_residual(path)
         from mavtrack.npz_policy import load_npz_policy
 
         pol = load_npz_policy(path)

@@ -1,0 +1,195 @@
+"""A residual policy on top of the pursuit baseline (beyond the paper).
+
+    a = clip(pursuit(s) + scale * pi(f), -1, 1)
+
+``pursuit`` is the frozen classical controller (:mod:`mavtrack.pursuit`), ``pi`` a small
+tanh MLP, ``f`` its input features. With ``pi`` = 0 the policy *is* pursuit, so training
+starts at pursuit's score and learns corrections. The paper's actor maps Eq. 4 to the
+action directly; the residual form and the ``rich`` features are ours, not the paper's.
+
+Feature sets (:data:`FEATURE_SETS`):
+
+- ``eq4``: the Eq. 4 observation s = [x, y, phi, v, psi, d] alone (6).
+- ``rich`` (beyond Eq. 4): s, pursuit's action (2), the target's velocity in the
+  line-of-sight frame (along, across; / 15 m/s) from :class:`TargetVelocity` (2),
+  sin psi and cos psi (2), d on a near scale, min(d, 500) / 250 - 1 (1), and a flag that
+  x or y is clipped at the arena's edge (1): 14 features. Eq. 4 has no target velocity;
+  this estimate uses d, psi, phi and v only, so unlike pursuit's (which rebuilds the
+  target from x, y) it stays right outside the +-2500 m box; the near scale resolves the
+  100 m capture radius that d / 6000 squeezes into 0.03 units.
+
+Inference is numpy only (no torch), so the policy loads anywhere ``mavtrack`` does.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mavtrack.pursuit import PursuitPolicy
+from sim.tracking import ObservationScales, unnormalise_observation
+
+FEATURE_SETS: dict[str, int] = {"eq4": 6, "rich": 14}
+"""Feature set name -> number of features."""
+FORMAT = "mavtrack-residual-policy"
+VERSION = 1
+
+
+class TargetVelocity:
+    """The target's velocity estimated from Eq. 4 without x and y (which clip at the arena's
+    edge): target - UAV = d (sin(phi + psi), cos(phi + psi)), and the UAV's own step is
+    v_t (sin phi_t, cos phi_t) dt (Eq. 1), so the target's step is their sum. Smoothed by
+    an exponential average with weight ``smoothing`` on the newest sample."""
+
+    def __init__(self, smoothing: float = 0.67, scales: ObservationScales | None = None) -> None:
+        self.smoothing = smoothing
+        self.scales = scales or ObservationScales()
+        self._rel: np.ndarray | None = None
+        self.value = np.zeros((1, 2))
+
+    def reset(self, num_envs: int = 1) -> None:
+        self._rel = None
+        self.value = np.zeros((num_envs, 2))
+
+    def update(self, obs: np.ndarray) -> np.ndarray:
+        """Take the observations ``(N, 6)`` of this step; returns the estimate ``(N, 2)``."""
+        s = unnormalise_observation(np.atleast_2d(obs), self.scales)
+        b = s["heading"] + s["psi"]
+        rel = s["distance"][:, None] * np.stack([np.sin(b), np.cos(b)], axis=-1)
+        own = s["speed"][:, None] * np.stack([np.sin(s["heading"]), np.cos(s["heading"])], -1)
+        dt = self.scales.limits.dt
+        if self._rel is None or self._rel.shape != rel.shape:
+            self.value = np.zeros_like(rel)
+        else:
+            sample = (rel - self._rel) / dt + own
+            self.value = (1.0 - self.smoothing) * self.value + self.smoothing * sample
+        self._rel = rel
+        return self.value
+
+
+def features(obs: np.ndarray, base: np.ndarray, vel: np.ndarray, kind: str) -> np.ndarray:
+    """Features ``(N, F)`` float32 of observations ``(N, 6)``, pursuit's actions ``base``
+    and the :class:`TargetVelocity` estimate ``vel`` of this step."""
+    obs = np.atleast_2d(np.asarray(obs, dtype=np.float32))
+    if kind == "eq4":
+        return obs
+    if kind != "rich":
+        raise ValueError(f"unknown feature set {kind!r}; known: {', '.join(FEATURE_SETS)}")
+    s = unnormalise_observation(obs)
+    bearing = s["heading"] + s["psi"]
+    los = np.stack([np.sin(bearing), np.cos(bearing)], axis=-1)
+    across = np.stack([np.cos(bearing), -np.sin(bearing)], axis=-1)
+    extra = np.stack(
+        [
+            np.sum(vel * los, axis=-1) / 15.0,
+            np.sum(vel * across, axis=-1) / 15.0,
+            np.sin(s["psi"]),
+            np.cos(s["psi"]),
+            np.minimum(s["distance"], 500.0) / 250.0 - 1.0,
+            (np.abs(obs[:, :2]).max(axis=-1) >= 0.999).astype(np.float64),
+        ],
+        axis=-1,
+    )
+    return np.concatenate([obs, base, np.clip(extra, -2.0, 2.0)], axis=-1).astype(np.float32)
+
+
+def mlp(x: np.ndarray, weights: list[np.ndarray]) -> np.ndarray:
+    """ReLU MLP with a tanh output; ``weights = [W1, b1, W2, b2, ...]``, W as (in, out)."""
+    n = len(weights) // 2
+    for k in range(n):
+        x = x @ weights[2 * k] + weights[2 * k + 1]
+        x = np.maximum(x, 0.0) if k < n - 1 else np.tanh(x)
+    return x
+
+
+class ResidualPolicy:
+    """pursuit + scale * pi(features) (module docstring), batched and stateful."""
+
+    def __init__(
+        self,
+        weights: list[np.ndarray],
+        scale: float,
+        feature_set: str,
+        name: str = "residual",
+        meta: dict[str, Any] | None = None,
+    ) -> None:
+        if feature_set not in FEATURE_SETS:
+            raise ValueError(f"unknown feature set {feature_set!r}")
+        if weights[0].shape[0] != FEATURE_SETS[feature_set] or weights[-1].shape[-1] != 2:
+            raise ValueError(
+                f"residual weights take {weights[0].shape[0]} inputs and give "
+                f"{weights[-1].shape[-1]} outputs; feature set {feature_set!r} needs "
+                f"{FEATURE_SETS[feature_set]} -> 2"
+            )
+        self.weights = [np.asarray(w, dtype=np.float32) for w in weights]
+        self.scale = float(scale)
+        self.feature_set = feature_set
+        self.name = name
+        self.meta = meta or {}
+        self.pursuit = PursuitPolicy()
+        self.velocity = TargetVelocity()
+
+    def reset(self, num_envs: int = 1) -> None:
+        self.pursuit.reset(num_envs)
+        self.velocity.reset(num_envs)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        base = self.pursuit.act(obs)
+        f = features(obs, base, self.velocity.update(obs), self.feature_set)
+        return np.clip(base + self.scale * mlp(f, self.weights), -1.0, 1.0).astype(np.float32)
+
+    def save(self, path: str | Path, meta: dict[str, Any] | None = None) -> Path:
+        """Write an ``.npz`` with the weights and a JSON metadata string."""
+        info = {
+            "format": FORMAT,
+            "version": VERSION,
+            "scale": self.scale,
+            "feature_set": self.feature_set,
+            **self.meta,
+            **(meta or {}),
+        }
+        arrays = {f"w{i}": w for i, w in enumerate(self.weights)}
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("wb") as f:
+            np.savez(f, meta=np.array(json.dumps(info)), **arrays)
+        return path
+
+
+def is_residual_file(path: str | Path) -> bool:
+    """True for an ``.npz`` written by :meth:`ResidualPolicy.save`."""
+    path = Path(path)
+    if path.suffix != ".npz" or not path.is_file():
+        return False
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return "meta" in z and json.loads(str(z["meta"])).get("format") == FORMAT
+    except (OSError, ValueError):
+        return False
+
+
+def load_residual(path: str | Path) -> ResidualPolicy:
+    """Read a residual policy file; a malformed one raises ValueError naming the file."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            n = sum(1 for k in z.files if k.startswith("w"))
+            weights = [z[f"w{i}"] for i in range(n)]
+    except (OSError, KeyError, ValueError) as exc:
+        raise ValueError(f"{path}: not a readable residual policy: {exc}") from None
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{path}: format is {meta.get('format')!r}, expected {FORMAT!r}")
+    if int(meta.get("version", 0)) > VERSION:
+        raise ValueError(f"{path}: version {meta['version']} is newer than this mavtrack")
+    if n == 0 or n % 2:
+        raise ValueError(f"{path}: expected weight/bias pairs, found {n} arrays")
+    try:
+        return ResidualPolicy(
+            weights, meta["scale"], meta["feature_set"], name=f"residual:{path.name}", meta=meta
+        )
+    except (KeyError, ValueError) as exc:
+        raise ValueError(f"{path}: {exc}") from None
