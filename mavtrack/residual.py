@@ -1,6 +1,6 @@
 """A residual policy on top of the pursuit baseline (beyond the paper).
 
-    a = clip(pursuit(s) + scale * pi(f), -1, 1)
+    a = clip(pursuit(s) + scale * pi(f), -1, 1)     (scale per action: turn, accel)
 
 ``pursuit`` is the frozen classical controller (:mod:`mavtrack.pursuit`), ``pi`` a small
 tanh MLP, ``f`` its input features. With ``pi`` = 0 the policy *is* pursuit, so training
@@ -111,7 +111,7 @@ class ResidualPolicy:
     def __init__(
         self,
         weights: list[np.ndarray],
-        scale: float,
+        scale: float | tuple[float, float],
         feature_set: str,
         name: str = "residual",
         meta: dict[str, Any] | None = None,
@@ -125,7 +125,7 @@ class ResidualPolicy:
                 f"{FEATURE_SETS[feature_set]} -> 2"
             )
         self.weights = [np.asarray(w, dtype=np.float32) for w in weights]
-        self.scale = float(scale)
+        self.scale = np.broadcast_to(np.asarray(scale, dtype=np.float32), (2,)).copy()
         self.feature_set = feature_set
         self.name = name
         self.meta = meta or {}
@@ -146,7 +146,7 @@ class ResidualPolicy:
         info = {
             "format": FORMAT,
             "version": VERSION,
-            "scale": self.scale,
+            "scale": self.scale.tolist(),
             "feature_set": self.feature_set,
             **self.meta,
             **(meta or {}),

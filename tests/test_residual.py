@@ -82,7 +82,7 @@ def test_trainer_runs_starts_at_pursuit_and_writes_policies(tmp_path: Path):
         learning_starts=100,
         actor_starts=300,
         eval_every=2,
-        val_episodes=5,
+        val_episodes=1,
         pool_size=4,
         hidden=(16, 16),
     )

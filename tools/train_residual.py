@@ -25,7 +25,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--envs", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", required=True)
-    ap.add_argument("--scale", type=float, default=0.3)
+    ap.add_argument(
+        "--scale",
+        type=float,
+        nargs=2,
+        default=(0.05, 0.5),
+        metavar=("TURN", "ACCEL"),
+        help="residual scale on the normalised turn and accel actions (default: 0.05 0.5)",
+    )
     ap.add_argument("--features", default="rich", choices=("eq4", "rich"))
     ap.add_argument("--init", help="residual .npz to start the actor from")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
@@ -43,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
         envs=args.envs,
         seed=args.seed,
         out=args.out,
-        scale=args.scale,
+        scale=tuple(args.scale),
         feature_set=args.features,
         init=args.init,
         **extra,

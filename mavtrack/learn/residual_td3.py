@@ -128,8 +128,9 @@ class ResidualConfig:
     seed: int = 0
     out: str = "runs/residual"
     max_steps: int = 400
-    scale: float = 0.3
-    """Residual scale on the normalised action."""
+    scale: tuple[float, float] = (0.05, 0.5)
+    """Residual scale on the normalised (turn, accel) action: at most 0.15 rad/s of turn
+    and 1 m/s^2 of acceleration added to pursuit's."""
     feature_set: str = "rich"
     hidden: tuple[int, ...] = (64, 64)
     actor_lr: float = 3e-4
@@ -151,7 +152,9 @@ class ResidualConfig:
     """Updates per vector step (one vector step collects ``envs`` transitions)."""
     eval_every: int = 5
     """Rounds between validation scores (0: never; the final weights are kept)."""
-    val_episodes: int = 16
+    val_episodes: int = 3
+    """Validation episodes per validation task (the five training modes, plus five wide
+    draws when training on them); the best weights maximise the worst task's mean gain."""
     pool_size: int = 256
     init: str | None = None
     """A residual ``.npz`` to start the actor from (fine-tuning)."""
@@ -159,6 +162,8 @@ class ResidualConfig:
 
     def __post_init__(self) -> None:
         self.tasks = tuple(self.tasks)
+        sc = np.broadcast_to(np.asarray(self.scale, dtype=float), (2,))
+        self.scale = (float(sc[0]), float(sc[1]))
         self.hidden = tuple(int(h) for h in self.hidden)
         if self.feature_set not in FEATURE_SETS:
             raise ValueError(f"unknown feature set {self.feature_set!r}")
@@ -234,6 +239,7 @@ class ResidualTrainer:
         if any(t in ("wide", "mix") for t in c.tasks):
             self.pool, self.pool_checked = wide_pool(c.pool_size, c.seed + 3)
         self.val_tasks = self._validation_tasks()
+        self._val_base: dict[int, np.ndarray] = {}
         self.best: tuple[float, list[np.ndarray]] | None = None
         self.wall_s = 0.0
 
@@ -273,18 +279,21 @@ class ResidualTrainer:
         c = self.config
         return ResidualPolicy(weights or self.weights(), c.scale, c.feature_set)
 
-    def validate(self) -> float:
-        """Mean return gain over pursuit on the validation episodes (paired seeds)."""
+    def validate(self) -> tuple[float, float]:
+        """(worst task's, mean) return gain over pursuit on the validation episodes:
+        ``val_episodes`` paired seeds per validation task."""
         c = self.config
-        per = max(1, c.val_episodes // max(1, len(self.val_tasks)))
+        per = c.val_episodes
         gains = []
         pol = self.policy()
         for k, task in enumerate(self.val_tasks):
             seeds = [VALIDATION_SEED + 1000 * k + i for i in range(per)]
             mine = rollout(pol, task, seeds, c.max_steps).rewards.sum(axis=0)
-            base = rollout(PursuitPolicy(), task, seeds, c.max_steps).rewards.sum(axis=0)
-            gains.append(mine - base)
-        return float(np.mean(np.concatenate(gains)))
+            if k not in self._val_base:
+                base = rollout(PursuitPolicy(), task, seeds, c.max_steps).rewards.sum(axis=0)
+                self._val_base[k] = base
+            gains.append(float(np.mean(mine - self._val_base[k])))
+        return min(gains), float(np.mean(gains))
 
     # ---- learning ---------------------------------------------------------------------------
     def _actor_u(self, f: np.ndarray, explore: bool) -> np.ndarray:
@@ -336,7 +345,7 @@ class ResidualTrainer:
         ret = np.zeros(c.envs)
         for _ in range(c.max_steps):
             u = self._actor_u(f, explore=True)
-            a = np.clip(base + c.scale * u, -1.0, 1.0)
+            a = np.clip(base + np.asarray(c.scale) * u, -1.0, 1.0)
             obs, r, _, _, _ = env.step(a)
             base = pursuit.act(obs)
             f2 = features(obs, base, vel.update(obs), c.feature_set)
@@ -363,16 +372,17 @@ class ResidualTrainer:
         c = self.config
         self.out.mkdir(parents=True, exist_ok=True)
         path = self.out / "metrics.csv"
-        cols = ["round", "mean_return", "val_gain", "transitions", "updates", "round_s", "wall_s"]
+        cols = ["round", "mean_return", "val_gain", "val_gain_mean"]
+        cols += ["transitions", "updates", "round_s", "wall_s"]
         with path.open("w", newline="") as fh:
             csv.DictWriter(fh, cols).writeheader()
         for k in range(c.rounds):
             row = self.run_round(k)
-            row["val_gain"] = ""
+            row["val_gain"] = row["val_gain_mean"] = ""
             last = k == c.rounds - 1
             if c.eval_every and ((k + 1) % c.eval_every == 0 or last):
-                gain = self.validate()
-                row["val_gain"] = gain
+                gain, mean_gain = self.validate()
+                row["val_gain"], row["val_gain_mean"] = gain, mean_gain
                 if self.best is None or gain > self.best[0]:
                     self.best = (gain, self.weights())
                     self.save(self.out / "best.npz", gain, k + 1)
@@ -407,7 +417,7 @@ class ResidualTrainer:
                 "rounds": rounds,
                 "episodes": rounds * c.envs,
                 "transitions": self.transitions,
-                "val_gain_over_pursuit": val_gain,
+                "val_worst_task_gain_over_pursuit": val_gain,
                 "wide_pool_checked_against_test_motions": self.pool_checked,
                 "train_wall_s": self.wall_s,
             },
