@@ -12,7 +12,8 @@ from mavtrack.policy import load_policy
 from mavtrack.pursuit import PursuitPolicy
 from mavtrack.residual import FEATURE_SETS, ResidualPolicy, TargetVelocity, load_residual
 from mavtrack.vector_env import TrackingVectorEnv
-from sim.tasks import resolve_task
+from sim.motion_stats import same_motion
+from sim.tasks import TEST_TASKS, resolve_task
 
 SEEDS = [1_000_000_000, 1_000_000_001]
 
@@ -63,14 +64,9 @@ def test_save_load_and_load_policy(tmp_path: Path):
 
 
 def test_wide_training_tasks_have_no_test_motion():
-    pool, checked = wide_pool(8, seed=0)
+    pool, _ = wide_pool(8, seed=0)
     assert len(pool) == 8 and all(t.motion.name == "paper" for t in pool)
-    if checked:
-        from sim.motion_stats import same_motion
-
-        from sim.tasks import TEST_TASKS
-
-        assert not any(same_motion(t, resolve_task(n)) for t in pool for n in TEST_TASKS)
+    assert not any(same_motion(t, resolve_task(n)) for t in pool for n in TEST_TASKS)
 
 
 def test_trainer_runs_starts_at_pursuit_and_writes_policies(tmp_path: Path):

@@ -27,14 +27,10 @@ from mavtrack.hindsight import PlannerConfig, plan, replay
 from mavtrack.metrics import json_safe
 from mavtrack.policy import load_policy
 from mavtrack.reward_split import SPLIT_KEYS, loss_split
-from sim.tasks import resolve_task
+from sim.seeds import EVAL_SEED_START
+from sim.tasks import TEST_TASKS, resolve_task
 
-try:
-    from sim.seeds import EVAL_SEED_START
-except ImportError:  # before the seed ranges landed
-    EVAL_SEED_START = 10**9
-
-DEFAULT_TASKS = ("task1", "task2", "task3", "cv", "circle", "weave", "stop-and-go", "evasive")
+DEFAULT_TASKS = TEST_TASKS
 PAPER_META_TD3 = {"task1": 847.24, "task2": 1027.45, "task3": 715.84}
 """Table 2 of the paper (Meta-TD3, 5 trials, its own seeds)."""
 

@@ -19,14 +19,8 @@ from rich.table import Table
 
 from mavtrack.evaluate import rollout
 from mavtrack.policy import load_policy
-from sim.tasks import resolve_task
-
-try:
-    from sim.seeds import EVAL_SEED_START
-except ImportError:  # before the seed ranges landed
-    EVAL_SEED_START = 10**9
-
-TEST_TASKS = ("task1", "task2", "task3", "cv", "circle", "weave", "stop-and-go", "evasive")
+from sim.seeds import EVAL_SEED_START
+from sim.tasks import TEST_TASKS, resolve_task
 
 
 def compare(spec: str, task: str, seeds: list[int]) -> dict:

@@ -50,31 +50,20 @@ from mavtrack.residual import (
 )
 from mavtrack.vector_env import TrackingVectorEnv
 from sim.dynamics import TARGET_LIMITS
+from sim.motion_stats import same_motion
+from sim.seeds import train_env_seeds
 from sim.targets import PaperRandom
-from sim.tasks import TRAIN_TASKS, BodyStart, Task, resolve_task
+from sim.tasks import TEST_TASKS, TRAIN_TASKS, BodyStart, Task, resolve_task
 
-TRAIN_SEED_END = 10**9
-"""Training env seeds lie below this (``sim/seeds.py``); evaluation seeds start there."""
 VALIDATION_SEED = 990_000_000
-"""First seed of the validation episodes (inside the training range, never drawn by
-:func:`round_seeds` for runs shorter than ~10^8 rounds)."""
+"""First seed of the validation episodes: inside the training range of ``sim/seeds.py``
+(they are training-task episodes) but never drawn by :func:`round_seeds` for runs of
+fewer than ~10^8 rounds."""
 
 
 def round_seeds(seed: int, round_: int, n: int) -> list[int]:
-    """Env seeds of one round of ``n`` episodes, in the training range [0, 10^9)."""
-    base = (int(seed) * 1_000_003 + int(round_)) * int(n)
-    return [(base + j) % TRAIN_SEED_END for j in range(n)]
-
-
-def _test_motion_check() -> Any:
-    """``(same_motion, test task names)`` from the protocol modules, or None if absent."""
-    try:
-        from sim.motion_stats import same_motion
-
-        from sim.tasks import TEST_TASKS
-    except ImportError:
-        return None
-    return same_motion, TEST_TASKS
+    """Env seeds of one round of ``n`` episodes (``sim.seeds.train_env_seeds``: < 10^9)."""
+    return train_env_seeds(seed, round_, n)
 
 
 def wide_task(rng: np.random.Generator, name: str = "wide") -> Task:
@@ -100,20 +89,20 @@ def wide_task(rng: np.random.Generator, name: str = "wide") -> Task:
     return Task(name, uav, target, motion, target_limits=TARGET_LIMITS)
 
 
-def wide_pool(size: int, seed: int) -> tuple[list[Task], bool]:
-    """``size`` :func:`wide_task` draws, none with a test task's motion; the flag says
-    whether the check ran (it needs ``sim/motion_stats.py``)."""
+def wide_pool(size: int, seed: int) -> tuple[list[Task], int]:
+    """``size`` :func:`wide_task` draws, none with a test task's motion
+    (:func:`sim.motion_stats.same_motion`); also returns how many draws were rejected."""
     rng = np.random.default_rng(seed)
-    check = _test_motion_check()
+    tests = [resolve_task(t) for t in TEST_TASKS]
     pool: list[Task] = []
+    rejected = 0
     while len(pool) < size:
         task = wide_task(rng, f"wide-{len(pool)}")
-        if check is not None:
-            same, tests = check
-            if any(same(task, resolve_task(t)) for t in tests):
-                continue
+        if any(same_motion(task, t) for t in tests):
+            rejected += 1
+            continue
         pool.append(task)
-    return pool, check is not None
+    return pool, rejected
 
 
 @dataclass
@@ -155,7 +144,7 @@ class ResidualConfig:
     val_episodes: int = 3
     """Validation episodes per validation task (the five training modes, plus five wide
     draws when training on them); the best weights maximise the worst task's mean gain."""
-    pool_size: int = 256
+    pool_size: int = 128
     init: str | None = None
     """A residual ``.npz`` to start the actor from (fine-tuning)."""
     threads: int = 1
@@ -235,9 +224,9 @@ class ResidualTrainer:
         self.updates = 0
         self.transitions = 0
         self.pool: list[Task] = []
-        self.pool_checked = False
+        self.pool_rejected = 0
         if any(t in ("wide", "mix") for t in c.tasks):
-            self.pool, self.pool_checked = wide_pool(c.pool_size, c.seed + 3)
+            self.pool, self.pool_rejected = wide_pool(c.pool_size, c.seed + 3)
         self.val_tasks = self._validation_tasks()
         self._val_base: dict[int, np.ndarray] = {}
         self.best: tuple[float, list[np.ndarray]] | None = None
@@ -418,7 +407,7 @@ class ResidualTrainer:
                 "episodes": rounds * c.envs,
                 "transitions": self.transitions,
                 "val_worst_task_gain_over_pursuit": val_gain,
-                "wide_pool_checked_against_test_motions": self.pool_checked,
+                "wide_draws_rejected_as_test_motion": self.pool_rejected,
                 "train_wall_s": self.wall_s,
             },
         )
