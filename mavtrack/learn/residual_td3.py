@@ -357,7 +357,8 @@ class ResidualTrainer:
         }
 
     def run(self, progress: bool = False) -> dict[str, Any]:
-        """Train ``rounds`` rounds; writes metrics.csv, ``best.npz`` and ``final.npz``."""
+        """Train ``rounds`` rounds; writes metrics.csv, ``best.npz``, ``final.npz`` and the
+        weights of every validation, ``round-NNNN.npz``."""
         c = self.config
         self.out.mkdir(parents=True, exist_ok=True)
         path = self.out / "metrics.csv"
@@ -372,6 +373,7 @@ class ResidualTrainer:
             if c.eval_every and ((k + 1) % c.eval_every == 0 or last):
                 gain, mean_gain = self.validate()
                 row["val_gain"], row["val_gain_mean"] = gain, mean_gain
+                self.policy().save(self.out / f"round-{k + 1:04d}.npz", {"val_gain": gain})
                 if self.best is None or gain > self.best[0]:
                     self.best = (gain, self.weights())
                     self.save(self.out / "best.npz", gain, k + 1)
