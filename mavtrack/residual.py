@@ -1,11 +1,14 @@
 """A residual policy on top of the pursuit baseline (beyond the paper).
 
-    a = clip(pursuit(s) + scale * pi(f), -1, 1)     (scale per action: turn, accel)
+    a = clip(pursuit(s) + g(d) * scale * pi(f), -1, 1)     (scale per action: turn, accel)
 
 ``pursuit`` is the frozen classical controller (:mod:`mavtrack.pursuit`), ``pi`` a small
 tanh MLP, ``f`` its input features. With ``pi`` = 0 the policy *is* pursuit, so training
-starts at pursuit's score and learns corrections. The paper's actor maps Eq. 4 to the
-action directly; the residual form and the ``rich`` features are ours, not the paper's.
+starts at pursuit's score and learns corrections. The optional gate g(d) switches the
+residual off far from the target (pursuit's approach is within a few steps of the
+hindsight ceiling's, docs/results.md): 1 within ``gate_m[0]``, 0 beyond ``gate_m[1]``.
+The paper's actor maps Eq. 4 to the action directly; the residual form, the gate and the
+``rich`` features are ours, not the paper's.
 
 Feature sets (:data:`FEATURE_SETS`):
 
@@ -96,6 +99,22 @@ def features(obs: np.ndarray, base: np.ndarray, vel: np.ndarray, kind: str) -> n
     return np.concatenate([obs, base, np.clip(extra, -2.0, 2.0)], axis=-1).astype(np.float32)
 
 
+def gate(obs: np.ndarray, gate_m: tuple[float, float] | None) -> np.ndarray:
+    """Weight ``(N, 1)`` of the residual: 1 within ``gate_m[0]`` metres of the target, 0
+    beyond ``gate_m[1]``, linear between; all ones without a gate."""
+    obs = np.atleast_2d(obs)
+    if gate_m is None:
+        return np.ones((obs.shape[0], 1))
+    d = unnormalise_observation(obs)["distance"]
+    near, far = gate_m
+    return np.clip((far - d) / max(far - near, 1e-9), 0.0, 1.0)[:, None]
+
+
+def compose(base: np.ndarray, u: np.ndarray, scale: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """The executed action clip(base + g * scale * u, -1, 1), float32."""
+    return np.clip(base + g * np.asarray(scale) * u, -1.0, 1.0).astype(np.float32)
+
+
 def mlp(x: np.ndarray, weights: list[np.ndarray]) -> np.ndarray:
     """ReLU MLP with a tanh output; ``weights = [W1, b1, W2, b2, ...]``, W as (in, out)."""
     n = len(weights) // 2
@@ -115,6 +134,7 @@ class ResidualPolicy:
         feature_set: str,
         name: str = "residual",
         meta: dict[str, Any] | None = None,
+        gate_m: tuple[float, float] | None = None,
     ) -> None:
         if feature_set not in FEATURE_SETS:
             raise ValueError(f"unknown feature set {feature_set!r}")
@@ -127,6 +147,7 @@ class ResidualPolicy:
         self.weights = [np.asarray(w, dtype=np.float32) for w in weights]
         self.scale = np.broadcast_to(np.asarray(scale, dtype=np.float32), (2,)).copy()
         self.feature_set = feature_set
+        self.gate_m = None if gate_m is None else (float(gate_m[0]), float(gate_m[1]))
         self.name = name
         self.meta = meta or {}
         self.pursuit = PursuitPolicy()
@@ -139,7 +160,8 @@ class ResidualPolicy:
     def act(self, obs: np.ndarray) -> np.ndarray:
         base = self.pursuit.act(obs)
         f = features(obs, base, self.velocity.update(obs), self.feature_set)
-        return np.clip(base + self.scale * mlp(f, self.weights), -1.0, 1.0).astype(np.float32)
+        u = mlp(f, self.weights)
+        return compose(base, u, self.scale, gate(obs, self.gate_m))
 
     def save(self, path: str | Path, meta: dict[str, Any] | None = None) -> Path:
         """Write an ``.npz`` with the weights and a JSON metadata string."""
@@ -148,6 +170,7 @@ class ResidualPolicy:
             "version": VERSION,
             "scale": self.scale.tolist(),
             "feature_set": self.feature_set,
+            "gate_m": None if self.gate_m is None else list(self.gate_m),
             **self.meta,
             **(meta or {}),
         }
@@ -189,7 +212,12 @@ def load_residual(path: str | Path) -> ResidualPolicy:
         raise ValueError(f"{path}: expected weight/bias pairs, found {n} arrays")
     try:
         return ResidualPolicy(
-            weights, meta["scale"], meta["feature_set"], name=f"residual:{path.name}", meta=meta
+            weights,
+            meta["scale"],
+            meta["feature_set"],
+            name=f"residual:{path.name}",
+            meta=meta,
+            gate_m=meta.get("gate_m"),
         )
     except (KeyError, ValueError) as exc:
         raise ValueError(f"{path}: {exc}") from None

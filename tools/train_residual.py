@@ -34,6 +34,13 @@ def main(argv: list[str] | None = None) -> int:
         help="residual scale on the normalised turn and accel actions (default: 0.05 0.5)",
     )
     ap.add_argument("--features", default="rich", choices=("eq4", "rich"))
+    ap.add_argument(
+        "--gate",
+        type=float,
+        nargs=2,
+        metavar=("NEAR", "FAR"),
+        help="residual on within NEAR m of the target, off beyond FAR m (default: always on)",
+    )
     ap.add_argument("--init", help="residual .npz to start the actor from")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = ap.parse_args(argv)
@@ -53,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
         scale=tuple(args.scale),
         feature_set=args.features,
         init=args.init,
+        gate_m=None if args.gate is None else tuple(args.gate),
         **extra,
     )
     result = ResidualTrainer(cfg).run(progress=True)

@@ -45,7 +45,9 @@ from mavtrack.residual import (
     FEATURE_SETS,
     ResidualPolicy,
     TargetVelocity,
+    compose,
     features,
+    gate,
     load_residual,
 )
 from mavtrack.vector_env import TrackingVectorEnv
@@ -121,6 +123,8 @@ class ResidualConfig:
     """Residual scale on the normalised (turn, accel) action: at most 0.15 rad/s of turn
     and 1 m/s^2 of acceleration added to pursuit's."""
     feature_set: str = "rich"
+    gate_m: tuple[float, float] | None = None
+    """Residual on within gate_m[0] m of the target, off beyond gate_m[1] (None: always)."""
     hidden: tuple[int, ...] = (64, 64)
     actor_lr: float = 3e-4
     critic_lr: float = 3e-4
@@ -146,7 +150,8 @@ class ResidualConfig:
     draws when training on them); the best weights maximise the worst task's mean gain."""
     pool_size: int = 128
     init: str | None = None
-    """A residual ``.npz`` to start the actor from (fine-tuning)."""
+    """A residual ``.npz`` to start the actor from (fine-tuning); its scale, feature set,
+    gate and hidden sizes replace this config's."""
     threads: int = 1
 
     def __post_init__(self) -> None:
@@ -154,6 +159,8 @@ class ResidualConfig:
         sc = np.broadcast_to(np.asarray(self.scale, dtype=float), (2,))
         self.scale = (float(sc[0]), float(sc[1]))
         self.hidden = tuple(int(h) for h in self.hidden)
+        if self.gate_m is not None:
+            self.gate_m = (float(self.gate_m[0]), float(self.gate_m[1]))
         if self.feature_set not in FEATURE_SETS:
             raise ValueError(f"unknown feature set {self.feature_set!r}")
         if self.rounds < 0 or self.envs < 1 or self.updates_per_step < 0:
@@ -198,6 +205,11 @@ class ResidualTrainer:
         if (self.out / "metrics.csv").exists():
             raise ValueError(f"{self.out} already holds a run; choose another output folder")
         torch.set_num_threads(max(1, c.threads))
+        src = load_residual(c.init) if c.init else None
+        if src is not None:  # fine-tuning: the policy's form comes from the file
+            c.scale = (float(src.scale[0]), float(src.scale[1]))
+            c.feature_set, c.gate_m = src.feature_set, src.gate_m
+            c.hidden = tuple(int(w.shape[1]) for w in src.weights[0:-2:2])
         self.rng = np.random.default_rng(c.seed)
         self.obs_dim = FEATURE_SETS[c.feature_set]
         g = torch.Generator().manual_seed(c.seed)
@@ -207,10 +219,7 @@ class ResidualTrainer:
         last_w, last_b = self.actor.flat_params()[-2:]
         last_w.zero_()  # pi = 0: the first policy is pursuit
         last_b.zero_()
-        if c.init:
-            src = load_residual(c.init)
-            if src.feature_set != c.feature_set or src.weights[0].shape[1] != h[0]:
-                raise ValueError(f"{c.init}: feature set or hidden sizes differ from this run")
+        if src is not None:
             for p, w in zip(self.actor.flat_params(), src.weights, strict=True):
                 p.copy_(torch.as_tensor(w).view(p.shape))
         self.actor_t = EnsembleMLP(1, (self.obs_dim, *h, 2), tanh_out=True)
@@ -266,7 +275,7 @@ class ResidualTrainer:
 
     def policy(self, weights: list[np.ndarray] | None = None) -> ResidualPolicy:
         c = self.config
-        return ResidualPolicy(weights or self.weights(), c.scale, c.feature_set)
+        return ResidualPolicy(weights or self.weights(), c.scale, c.feature_set, gate_m=c.gate_m)
 
     def validate(self) -> tuple[float, float]:
         """(worst task's, mean) return gain over pursuit on the validation episodes:
@@ -334,7 +343,7 @@ class ResidualTrainer:
         ret = np.zeros(c.envs)
         for _ in range(c.max_steps):
             u = self._actor_u(f, explore=True)
-            a = np.clip(base + np.asarray(c.scale) * u, -1.0, 1.0)
+            a = compose(base, u, np.asarray(c.scale), gate(obs, c.gate_m))
             obs, r, _, _, _ = env.step(a)
             base = pursuit.act(obs)
             f2 = features(obs, base, vel.update(obs), c.feature_set)
