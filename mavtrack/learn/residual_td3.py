@@ -374,7 +374,13 @@ class ResidualTrainer:
         cols = ["round", "mean_return", "val_gain", "val_gain_mean"]
         cols += ["transitions", "updates", "round_s", "wall_s"]
         with path.open("w", newline="") as fh:
-            csv.DictWriter(fh, cols).writeheader()
+            w = csv.DictWriter(fh, cols)
+            w.writeheader()
+            if c.eval_every and c.init:  # the starting policy is a candidate too
+                gain, mean_gain = self.validate()
+                self.best = (gain, self.weights())
+                self.save(self.out / "best.npz", gain, 0)
+                w.writerow({"round": -1, "val_gain": gain, "val_gain_mean": mean_gain})
         for k in range(c.rounds):
             row = self.run_round(k)
             row["val_gain"] = row["val_gain_mean"] = ""
