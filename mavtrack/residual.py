@@ -190,7 +190,7 @@ def is_residual_file(path: str | Path) -> bool:
     try:
         with np.load(path, allow_pickle=False) as z:
             return "meta" in z and json.loads(str(z["meta"])).get("format") == FORMAT
-    except (OSError, ValueError):
+    except Exception:  # unreadable, empty or foreign: the .npz loader reports it
         return False
 
 
@@ -202,7 +202,7 @@ def load_residual(path: str | Path) -> ResidualPolicy:
             meta = json.loads(str(z["meta"]))
             n = sum(1 for k in z.files if k.startswith("w"))
             weights = [z[f"w{i}"] for i in range(n)]
-    except (OSError, KeyError, ValueError) as exc:
+    except (OSError, EOFError, KeyError, ValueError) as exc:
         raise ValueError(f"{path}: not a readable residual policy: {exc}") from None
     if meta.get("format") != FORMAT:
         raise ValueError(f"{path}: format is {meta.get('format')!r}, expected {FORMAT!r}")
