@@ -345,6 +345,7 @@ class FlightController:
         timeout_t: float | None,
         what: str,
         interruptible: bool = True,
+        check_heartbeat: bool = True,
     ) -> None:
         """Serve the link until ``cond()``; FlightError after ``timeout_t`` vehicle seconds,
         KeyboardInterrupt on a stop request (unless not ``interruptible``: when stopping)."""
@@ -352,7 +353,8 @@ class FlightController:
         while not cond():
             if interruptible and self.stop_request is not None:
                 raise KeyboardInterrupt(self.stop_request)
-            self._check_heartbeat()
+            if check_heartbeat:
+                self._check_heartbeat()
             self._service()
             now = self.clock.now()
             if deadline is not None and now > deadline:
@@ -711,12 +713,15 @@ class FlightController:
         braking on GUID_TIMEOUT in GUIDED or failing over from OFFBOARD."""
         if self.mode != self.modes.offboard:
             return  # the pilot (or a failsafe) has it: send nothing
+        if self.clock.now() - self.heartbeat_t > self.cfg.failsafe.heartbeat_timeout_s:
+            self.event("exit", f"{reason}: vehicle not heard, not commanding it", "WARN")
+            return
         heading = self.estimate.heading_rad if self.estimate is not None else 0.0
         self.stream = Setpoint.hold(heading)
         self.stream_enabled = True
         self._send_setpoint(self.stream)
         t_end = self.clock.now() + 0.2
-        self._pump_until(lambda: self.clock.now() >= t_end, None, "", interruptible=False)
+        self._pump_until(lambda: self.clock.now() >= t_end, None, "", False, False)
         self.stream_enabled = False
         target = self.modes.land if self.cfg.land_on_exit else self.modes.hold
         name = self.modes.name(target)
@@ -726,7 +731,7 @@ class FlightController:
             self.event("exit", f"{reason}: zero velocity, then {name}")
             # As MAVSDK does: the heartbeat must show the mode (1 Hz, so within ~1 s).
             self._pump_until(
-                lambda: self.mode == target, 3.0, f"for the heartbeat to show {name}", False
+                lambda: self.mode == target, 3.0, f"for the heartbeat to show {name}", False, False
             )
         except FlightError as exc:
             self.event("exit", str(exc), "WARN")
