@@ -29,7 +29,7 @@ def test_a_flight_recording_reads_back_with_the_expected_entities(tmp_path):
     path = tmp_path / "flight.rrd"
     out = subprocess.run(
         [sys.executable, "-m", "mavtrack", "fly", "--sim", "--steps", "40", "--alt", "10",
-         "--record", str(path), "--json"],
+         "--speedup", "10", "--record", str(path), "--json"],
         capture_output=True, text=True, timeout=100,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr
