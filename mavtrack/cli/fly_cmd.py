@@ -235,10 +235,11 @@ def _speedup(args: argparse.Namespace) -> float:
 def build_config(args: argparse.Namespace, policy: Any):
     """The :class:`mavtrack.fly.FlightConfig` for parsed arguments; CLIError if bad."""
     from mavtrack.fly import FailsafeConfig, FlightConfig, SafetyLimits
+    from mavtrack.policy import policy_scales
     from sim.mavlink.protocol.geo import GeoPoint
     from sim.tracking import RewardParams
 
-    scales = _policy_scales(policy)
+    scales = policy_scales(policy)
     if args.decision_period is not None:
         if not 0.05 <= args.decision_period <= 60:
             raise CLIError("--decision-period must be in [0.05, 60] s")
@@ -275,17 +276,6 @@ def build_config(args: argparse.Namespace, policy: Any):
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None
-
-
-def _policy_scales(policy: Any):
-    """The observation scales the policy was trained with (the env's by default)."""
-    try:
-        from mavtrack.policy import policy_scales
-    except ImportError:  # older mavtrack.policy: every policy uses the env's scales
-        from sim.tracking import ObservationScales
-
-        return ObservationScales()
-    return policy_scales(policy)
 
 
 def _identity(args: argparse.Namespace):
@@ -529,6 +519,12 @@ def _run(args: argparse.Namespace) -> int:
                 "autopilot": args.autopilot,
                 "speedup": config.speedup,
             }
+        sc = config.scales
+        obj["observation_scales"] = {
+            "position_m": sc.position_m, "d_max_m": sc.d_max_m,
+            **{k: getattr(sc.limits, k) for k in ("speed_min", "speed_max", "accel_max",
+                                                  "turn_rate_max", "dt")},
+        }  # fmt: skip
         obj |= {"summary": summary_dict(results, rp.capture_radius_m), "flights": flights}
         print(json.dumps(obj))
         return code
