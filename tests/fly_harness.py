@@ -321,5 +321,9 @@ class Gcs:
         )
         return time.monotonic()
 
+    def command(self, command: int, *params: float) -> None:
+        p = [float(x) for x in params] + [0.0] * (7 - len(params))
+        self.conn.mav.command_long_send(1, 1, command, 0, *p)
+
     def close(self) -> None:
         self.conn.close()

@@ -17,7 +17,7 @@ import signal
 import time
 
 import pytest
-from fly_harness import Fault, Flight, Gcs, first_event
+from fly_harness import Fault, Flight, Gcs, events, first_event
 
 from sim.mavlink.protocol.dialect import mavlink
 from sim.mavlink.protocol.modes import CopterMode
@@ -113,9 +113,12 @@ def test_heartbeat_loss_stops_commanding_and_exits_3(flight):
     code, out, err = fl.wait_fly()
     fl.stop_sim()
     assert code == 3, (err, out.get("flights"))
-    lost = first_event(out, "failsafe", "heartbeat-lost: setpoints stopped")
-    end = first_event(out, "end", "heartbeat lost")
     last_hb = fault.last_forwarded_t
+    # (a starved simulator can pause its heartbeat before the fault too: take the loss
+    # that follows the fault)
+    stops = [e for e in events(out, "failsafe") if "heartbeat-lost: setpoints" in e["text"]]
+    lost = next(e for e in stops if e["t_s"] > last_hb + 2.0)
+    end = first_event(out, "end", "heartbeat lost")
     assert 2.95 <= lost["t_s"] - last_hb < 4.2  # 3 s, + up to 1 s heartbeat period
     last_sp = fl.proxy.setpoints()[-1]
     assert last_sp.stamp_s <= lost["t_s"] + MARGIN  # not one setpoint after
@@ -170,6 +173,38 @@ def test_pilot_override_stops_setpoints_at_once(flight, resume):
         first_event(out, "failsafe", "pilot-override cleared")
         assert any(s.wall > back_w and not zero(s) for s in sps)  # tracking again
         assert out["flights"][0]["steps"] == 40
+
+
+def test_without_takeoff_it_waits_for_the_pilot_and_only_then_commands(flight):
+    gcs = Gcs()
+    try:
+        fl = flight(extra_push=[gcs.port])
+        fl.start_fly("--steps", "10", "--alt", "10")
+        gcs.wait_heard()
+        time.sleep(1.0)  # the controller is up and waiting
+        assert fl.proxy.setpoints() == []
+        gcs.set_mode(CopterMode.GUIDED)
+        time.sleep(0.2)
+        gcs.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        time.sleep(0.2)
+        t_takeoff = time.monotonic()
+        gcs.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10.0)
+        code, out, err = fl.wait_fly()
+        fl.stop_sim()
+    finally:
+        gcs.close()
+    assert code == 0, (err, out.get("flights"))
+    assert out["flights"][0]["steps"] == 10
+    first_event(out, "waiting", "for the pilot")
+    flight_cmds = {mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                   mavlink.MAV_CMD_NAV_TAKEOFF}  # fmt: skip
+    sent = fl.proxy.sent
+    before = [s for s in sent if s.wall < t_takeoff]
+    assert not [s for s in before if s.kind == "setpoint" or s.command in flight_cmds]
+    sps = fl.proxy.setpoints()
+    assert sps and any(not zero(s) for s in sps)  # it tracked once the pilot handed over
+    # its own commands came only at the end: zero velocity, then LOITER
+    assert [s.p2 for s in fl.proxy.commands(mavlink.MAV_CMD_DO_SET_MODE)] == [CopterMode.LOITER]
 
 
 @pytest.mark.parametrize(("sig", "land"), [(signal.SIGINT, False), (signal.SIGTERM, True)])
