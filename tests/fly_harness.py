@@ -172,7 +172,8 @@ class Proxy(threading.Thread):
                 if f.onset_vehicle_t is None:
                     f.onset_vehicle_t, f.onset_wall = t, now
                 return  # dropped
-            if f.onset_vehicle_t is None:  # telemetry: its own stamp; else our estimate
+            # before the onset: note the last one (telemetry: the last position fix's stamp)
+            if f.onset_vehicle_t is None and (kind != "telemetry" or h[2] == GPI):
                 f.last_forwarded_t = self.stamp_s if kind == "telemetry" else t
                 f.last_forwarded_wall = now
         self.ctl_side.sendto(data, self.controller)
