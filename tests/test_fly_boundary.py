@@ -58,9 +58,11 @@ def small_npz(path) -> str:
     return str(path)
 
 
-@pytest.mark.parametrize("policy", ["pursuit", "npz"])
+@pytest.mark.parametrize("policy", ["pursuit", "npz", "residual-pursuit"])
 def test_a_flight_loads_no_simulator_torch_or_rerun(policy, tmp_path):
-    args = [] if policy == "pursuit" else ["--policy", small_npz(tmp_path / "small.npz")]
+    """Pursuit, a small actor ``.npz``, and the shipped learned residual ``.npz``."""
+    args = {"pursuit": [], "npz": ["--policy", small_npz(tmp_path / "small.npz")],
+            "residual-pursuit": ["--policy", "residual-pursuit"]}[policy]  # fmt: skip
     out = subprocess.run(
         [sys.executable, "-c", SCRIPT, *args], capture_output=True, text=True, timeout=80
     )
@@ -75,6 +77,8 @@ def test_a_flight_loads_no_simulator_torch_or_rerun(policy, tmp_path):
     assert "sim.mavlink.protocol.client" in loaded  # what it did use
     assert "mavtrack.fly.loop" in loaded and "mavtrack.link.companion" in loaded
     scales = flight["observation_scales"]
-    assert scales["position_m"] == (2500.0 if policy == "pursuit" else 3000.0)
-    if policy == "npz":
-        assert "mavtrack.npz_policy" in loaded
+    assert scales["position_m"] == (3000.0 if policy == "npz" else 2500.0)
+    if policy != "pursuit":  # the file was really read
+        assert {"npz": "mavtrack.npz_policy", "residual-pursuit": "mavtrack.residual"}[
+            policy
+        ] in loaded

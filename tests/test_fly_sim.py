@@ -1,13 +1,13 @@
 """``mavtrack fly --sim``: the README's main job, end to end over real loopback UDP.
 
-One pursuit episode on the ArduPilot persona: it takes off, captures (d < 100 m), holds,
-stops well (zero velocity, LOITER), and its metrics come close to ``mavtrack eval`` on
-the same task, seed and steps: ArduPilot 150 steps at 5x, PX4 (sysid 7) 100 steps at 3x,
-both from 20 m, about 35 s each. Slow speedups, because the project's 2-core machine runs
-at load 15-20 and starves a process for 0.1-0.2 s wall at times: at 10x that is more than
-PX4's COM_OF_LOSS_T (1 s) without a setpoint, and the simulator itself then runs a second
-of ticks in one batch. The README's run (400 steps at 20x) is measured in docs/fly.md.
-"""
+One episode per case: it takes off, captures (d < 100 m), holds, stops well (zero
+velocity, then LOITER / HOLD), and its metrics come close to ``mavtrack eval`` with the
+same policy, task, seed and steps. Pursuit on ArduPilot (150 steps at 5x) and on PX4
+(sysid 7, 100 steps at 3x), and the shipped learned ``residual-pursuit.npz`` on
+ArduPilot (150 steps at 5x), all from 20 m, about 35 s each. Slow speedups, because the
+project's 2-core machine runs at load 15-20 and starves a process for 0.1-0.2 s wall at
+times: at 10x that is more than PX4's COM_OF_LOSS_T (1 s) without a setpoint. The
+README's run (400 steps at 20x) is measured in docs/fly.md."""
 
 from __future__ import annotations
 
@@ -18,13 +18,16 @@ import sys
 import pytest
 
 from mavtrack.evaluate import evaluate
-from mavtrack.pursuit import PursuitPolicy
+from mavtrack.policy import load_policy
 
 pytestmark = pytest.mark.timeout(180)
-RUNS = {
-    "ardupilot": ("--steps", "150", "--speedup", "5", "--alt", "20"),
-    "px4": ("--steps", "100", "--speedup", "3", "--alt", "20", "--sim-arg=--sysid", "--sim-arg=7"),
-}
+RUNS = {  # case: (autopilot, policy, flags)
+    "ardupilot": ("ardupilot", "pursuit", ("--steps", "150", "--speedup", "5", "--alt", "20")),
+    "px4": ("px4", "pursuit", ("--steps", "100", "--speedup", "3", "--alt", "20",
+                               "--sim-arg=--sysid", "--sim-arg=7")),
+    "learned": ("ardupilot", "residual-pursuit",
+                ("--steps", "150", "--speedup", "5", "--alt", "20")),
+}  # fmt: skip
 
 
 def fly(*args: str, timeout: float = 150) -> subprocess.CompletedProcess:
@@ -46,28 +49,30 @@ def starved_simulator(flight: dict) -> bool:
     )
 
 
-@pytest.fixture(scope="module", params=["ardupilot", "px4"])
+@pytest.fixture(scope="module", params=list(RUNS))
 def episode(request) -> dict:
-    """One episode per persona; the PX4 vehicle also has sysid 7 (no sysid 1 assumed)."""
+    """One episode per case; the PX4 vehicle also has sysid 7 (no sysid 1 assumed)."""
+    autopilot, policy, flags = RUNS[request.param]
     for _attempt in range(3):
-        out = fly("--sim", "--autopilot", request.param, "--json", *RUNS[request.param])
+        out = fly("--sim", "--autopilot", autopilot, "--policy", policy, "--json", *flags)
         data = json.loads(out.stdout) if out.stdout.strip() else {}
         flights = data.get("flights") or [{}]
         if not starved_simulator(flights[0]):
             break
     assert out.returncode == 0, (out.stderr, flights[0].get("events"), flights[0].get("sim"))
     data["stderr"] = out.stderr
+    data["case"] = request.param
     return data
 
 
 def test_one_sim_episode_captures_holds_and_stops_well(episode):
     f = episode["flights"][0]
     px4 = episode["autopilot"] == "px4"
-    assert episode["policy"] == "pursuit" and f["autopilot"] == episode["autopilot"]
+    assert f["autopilot"] == episode["autopilot"]
     if px4:
         assert "vehicle 7/1 (px4, mode HOLD)" in episode["stderr"]
         assert "we are 7/191" in episode["stderr"]
-    steps = int(RUNS[episode["autopilot"]][1])
+    steps = int(RUNS[episode["case"]][2][1])
     assert f["reason"] == f"completed {steps} steps" and f["steps"] == steps
     m = f["metrics"]
     assert m["capture_step"] is not None and m["min_distance"] < 100.0  # capture
@@ -99,8 +104,9 @@ def test_one_sim_episode_captures_holds_and_stops_well(episode):
 
 
 def test_the_flight_matches_mavtrack_eval_on_the_same_seed(episode):
-    steps = int(RUNS[episode["autopilot"]][1])
-    env = evaluate(PursuitPolicy(), "task1", episodes=1, steps=steps).summary  # seed 10^9
+    _, policy, flags = RUNS[episode["case"]]
+    steps = int(flags[1])
+    env = evaluate(load_policy(policy), "task1", episodes=1, steps=steps).summary  # seed 10^9
     m = episode["flights"][0]["metrics"]
     # The gap: the vehicle's speed ramp (the env's speed jumps) and telemetry timing.
     # (an absolute floor: over 100 steps the return is small, two capture steps are 6)
