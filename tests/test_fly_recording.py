@@ -32,8 +32,9 @@ def test_a_flight_recording_reads_back_with_the_expected_entities(tmp_path):
          "--speedup", "10", "--record", str(path), "--json"],
         capture_output=True, text=True, timeout=100,
     )  # fmt: skip
-    assert out.returncode == 0, out.stderr
-    flight = json.loads(out.stdout)["flights"][0]
+    data = json.loads(out.stdout) if out.stdout.strip() else {"flights": [{}]}
+    flight = data["flights"][0]
+    assert out.returncode == 0, (out.stderr, flight.get("reason"), flight.get("events"))
     entities = read_entities(path)
     for name in (
         "/flight/world/uav", "/flight/world/target", "/flight/distance/d", "/flight/reward",
