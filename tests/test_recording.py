@@ -144,6 +144,10 @@ def test_eval_recording_is_linear_in_steps(tmp_path):
     assert per_step < 400, per_step  # bytes per episode-step: columns, no re-logging
 
 
+def uav_state():
+    return np.array([-800.0, -600.0, 0.6, 20.0])
+
+
 def synthetic_flight(path, steps=30, **kw):
     """A flight written through the public API: 1 Hz decisions, 10 Hz telemetry."""
     fr = FlightRecorder(path, meta={"task": "task1", "policy": "pursuit", "link": "udp"}, **kw)
@@ -205,6 +209,15 @@ def test_flight_recorder_reads_back_with_every_view_filled(tmp_path):
     np.testing.assert_allclose(d[:, 0], dists)
     _, h = read_series(path, "/flight/heading/commanded")
     np.testing.assert_allclose(h[:, 0], math.degrees(0.6))
+    # sim_time is a duration timeline stored in nanoseconds: read back in seconds, also
+    # at times that are no whole number of microseconds.
+    t_meas, _ = read_series(path, "/flight/vn/measured", timeline="sim_time")
+    np.testing.assert_allclose(np.unique(t_meas), np.arange(300) / 10, atol=1e-9)
+    odd = FlightRecorder(tmp_path / "odd.rrd", meta={"task": "task1"})
+    for k in range(4):
+        odd.log_telemetry(k / 3, uav_state(), 1.0, 2.0)
+    t_odd, _ = read_series(odd.close(), "/flight/vn/measured", timeline="sim_time")
+    np.testing.assert_allclose(t_odd, np.arange(4) / 3, atol=1e-9)
     meta, eps = episode_metrics_from_file(path)
     assert meta["kind"] == "flight" and meta["link"] == "udp"
     want = episode_metrics(dists, rewards)

@@ -312,11 +312,18 @@ def run(args: argparse.Namespace) -> int:
         except (OSError, ValueError) as exc:
             raise CLIError(str(exc)) from None
         print(server.status_line(), file=sys.stderr, flush=True)
-        previous = signal.signal(signal.SIGTERM, lambda *_: server.stop("SIGTERM"))
+        # Both signals stop the loop cleanly. SIGINT gets its own handler because a
+        # process started in the background of a non-interactive shell inherits SIGINT
+        # ignored, and Python then never raises KeyboardInterrupt.
+        previous = {
+            signal.SIGTERM: signal.signal(signal.SIGTERM, lambda *_: server.stop("SIGTERM")),
+            signal.SIGINT: signal.signal(signal.SIGINT, lambda *_: server.stop("interrupted")),
+        }
         try:
             summary = server.run()
         finally:
-            signal.signal(signal.SIGTERM, previous)
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
             server.close()
     finally:
         log.removeHandler(handler)

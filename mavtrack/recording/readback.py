@@ -126,6 +126,18 @@ def read_meta(path: str | Path) -> dict[str, Any]:
     raise RecordingError(f"{path} has no /meta: not a mavtrack recording")
 
 
+def _timeline_seconds(column: Any) -> list[float | None]:
+    """A timeline column as floats: sequence values as they are, durations and timestamps
+    in seconds (from the integer ticks, so nanosecond values need no ``timedelta``)."""
+    import pyarrow as pa
+
+    if pa.types.is_duration(column.type) or pa.types.is_timestamp(column.type):
+        per_s = {"s": 1, "ms": 10**3, "us": 10**6, "ns": 10**9}[column.type.unit]
+        ticks = column.cast(pa.int64()).to_pylist()
+        return [None if x is None else x / per_s for x in ticks]
+    return [None if x is None else float(x) for x in column.to_pylist()]
+
+
 def read_series(
     path: str | Path, entity: str, timeline: str = "step"
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -138,11 +150,11 @@ def read_series(
         rb = chunk.to_record_batch()
         if timeline not in rb.schema.names or "Scalars:scalars" not in rb.schema.names:
             continue
-        t = rb.column(timeline).to_pylist()
+        t = _timeline_seconds(rb.column(timeline))
         v = rb.column("Scalars:scalars").to_pylist()
         for ti, vi in zip(t, v, strict=True):
             if ti is not None and vi is not None:
-                times.append(ti.total_seconds() if hasattr(ti, "total_seconds") else float(ti))
+                times.append(ti)
                 rows.append(vi)
     order = np.argsort(times, kind="stable")
     width = max((len(r) for r in rows), default=1)
