@@ -57,6 +57,9 @@ class HoldPolicy:
 
 
 BUILTIN_POLICIES = ("pursuit", "random", "hold")
+AUTO = "auto"
+"""The default ``--policy``: per task, the policy ``policies/defaults.toml`` names."""
+DEFAULTS_FILE = "defaults.toml"
 POLICIES_ENV = "MAVTRACK_POLICIES"
 """Environment variable naming the folder of shipped policies (default :func:`policies_dir`)."""
 
@@ -90,6 +93,30 @@ def find_shipped(name: str, folder: Path | None = None) -> Path | None:
     return shipped[hits[0]] if hits else None
 
 
+def default_policy(task: str | None, folder: Path | None = None) -> str:
+    """The policy ``--policy auto`` flies on ``task`` (a task name; None: unknown, as on a
+    real vehicle): the ``[tasks]`` entry of ``defaults.toml`` in the shipped-policies
+    folder, else its ``default``, else ``pursuit``.
+
+    A learned policy is listed there only for the tasks where it beats pursuit on held-out
+    evaluation seeds (its ``.md`` beside it gives the table).
+    """
+    import tomllib
+
+    path = (policies_dir() if folder is None else folder) / DEFAULTS_FILE
+    if not path.is_file():
+        return "pursuit"
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read the default policies: {exc}") from None
+    tasks = data.get("tasks", {})
+    if not isinstance(tasks, dict) or not isinstance(data.get("default", "pursuit"), str):
+        raise ValueError(f"{path}: want default = NAME and a [tasks] table of TASK = NAME")
+    name = tasks.get(task) if task is not None else None
+    return str(name if name is not None else data.get("default", "pursuit"))
+
+
 def policy_scales(policy: Policy) -> ObservationScales:
     """The observation scales and UAV limits ``policy`` expects (Eqs. 4-5).
 
@@ -110,10 +137,14 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
       to a residual policy ``.npz`` (:mod:`mavtrack.residual`, also torch-free);
     - a path to a training checkpoint or ``policy.pt`` (needs torch); ``FILE#K`` picks
       member K of a stacked ``--num-seeds`` run (default 0);
-    - a name in :func:`policies_dir` (``meta`` or ``meta-td3`` for ``meta-td3.npz``).
+    - a name in :func:`policies_dir` (``meta`` or ``meta-td3`` for ``meta-td3.npz``);
+    - ``auto``: :func:`default_policy` for an unknown task (callers that know the task
+      resolve ``auto`` with :func:`default_policy` first).
 
     Raises ValueError with the reason (unknown name, corrupt or mismatched file).
     """
+    if spec == AUTO:
+        spec = default_policy(None)
     if spec == "pursuit":
         from mavtrack.pursuit import PursuitPolicy
 

@@ -60,15 +60,17 @@ def small_npz(path) -> str:
 
 @pytest.mark.parametrize("policy", ["pursuit", "npz", "residual-pursuit"])
 def test_a_flight_loads_no_simulator_torch_or_rerun(policy, tmp_path):
-    """Pursuit, a small actor ``.npz``, and the shipped learned residual ``.npz``."""
+    """Pursuit (the default on task1), a small actor ``.npz``, and the shipped learned
+    residual ``.npz`` (the default on evasive: policies/defaults.toml)."""
     args = {"pursuit": [], "npz": ["--policy", small_npz(tmp_path / "small.npz")],
-            "residual-pursuit": ["--policy", "residual-pursuit"]}[policy]  # fmt: skip
+            "residual-pursuit": ["--task", "evasive"]}[policy]  # fmt: skip
     out = subprocess.run(
         [sys.executable, "-c", SCRIPT, *args], capture_output=True, text=True, timeout=80
     )
     assert out.returncode == 0, out.stderr
     flight = json.loads(out.stdout)
     assert flight["flights"][0]["reason"] == "completed 5 steps"
+    assert ("residual" in flight["policy"]) == (policy == "residual-pursuit")
     report = json.loads(out.stderr.strip().splitlines()[-1])
     assert report["code"] == 0
     loaded = report["loaded"]

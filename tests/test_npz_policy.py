@@ -33,6 +33,7 @@ from mavtrack.policy import (
     POLICIES_ENV,
     HoldPolicy,
     RandomPolicy,
+    default_policy,
     load_policy,
     policies_dir,
     policy_scales,
@@ -398,6 +399,36 @@ def test_shipped_policy_names(
     assert json.loads(capsys.readouterr().out)["policy"] == "meta-td3:meta-td3.npz"
     assert main(["eval", "--policy", "nope", "--episodes", "1"]) == 2
     assert "not a shipped policy (meta-other, meta-td3, td3-task1 in" in capsys.readouterr().err
+
+
+def test_auto_picks_per_task_from_defaults_toml(
+    runs: dict[str, Trainer],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.delenv(POLICIES_ENV, raising=False)
+    # The shipped table: the learned residual only where it beats pursuit.
+    assert default_policy("evasive") == "residual-pursuit"
+    assert default_policy("task1") == default_policy(None) == "pursuit"
+    folder = tmp_path / "policies"
+    monkeypatch.setenv(POLICIES_ENV, str(folder))
+    assert default_policy("task2") == "pursuit"  # no folder, no file: pursuit
+    folder.mkdir()
+    (folder / "td3-task1.npz").write_bytes((runs["td3"].out / "policy.npz").read_bytes())
+    (folder / "defaults.toml").write_text('default = "hold"\n[tasks]\ntask2 = "td3-task1"\n')
+    assert default_policy("task2") == "td3-task1" and default_policy("cv") == "hold"
+    assert load_policy("auto").name == "hold"
+    argv = ["eval", "--task", "task2", "--task", "cv", "--episodes", "1", "--json"]
+    assert main(argv) == 0
+    got = {r["task"]: r["policy"] for r in json.loads(capsys.readouterr().out)["results"]}
+    assert got == {"task2": "td3:td3-task1.npz", "cv": "hold"}
+    (folder / "defaults.toml").write_text("default = [1]\n")
+    with pytest.raises(ValueError, match=r"defaults\.toml: want default = NAME"):
+        default_policy("task1")
+    (folder / "defaults.toml").write_text("default = \n")
+    assert main(["eval", "--episodes", "1"]) == 2
+    assert "cannot read the default policies" in capsys.readouterr().err
 
 
 def test_fine_tune_from_npz(runs: dict[str, Trainer], tmp_path: Path) -> None:

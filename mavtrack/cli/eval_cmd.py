@@ -12,7 +12,7 @@ from mavtrack.cli import CLIError
 from mavtrack.env import EPISODE_STEPS
 from mavtrack.evaluate import EvalResult, evaluate
 from mavtrack.metrics import json_safe
-from mavtrack.policy import BUILTIN_POLICIES, load_policy
+from mavtrack.policy import AUTO, BUILTIN_POLICIES, Policy, default_policy, load_policy
 from sim.seeds import SeedRangeError, check_eval_seeds
 from sim.tasks import TaskFileError, resolve_task
 from sim.tracking import RewardParams
@@ -41,10 +41,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--policy",
-        default="pursuit",
-        help=f"built-in ({', '.join(BUILTIN_POLICIES)}), a shipped policy's name (e.g. meta), "
-        "a policy.npz, or a checkpoint / policy.pt; FILE#K is member K of a --num-seeds run "
-        "(default: pursuit; docs/policies.md)",
+        default=AUTO,
+        help=f"auto (default: per task, pursuit unless a shipped policy beats it there; "
+        f"policies/defaults.toml), a built-in ({', '.join(BUILTIN_POLICIES)}), a shipped "
+        "policy's name (e.g. meta), a policy.npz, or a checkpoint / policy.pt; FILE#K is "
+        "member K of a --num-seeds run (docs/policies.md)",
     )
     p.add_argument(
         "--task",
@@ -119,8 +120,13 @@ def run(args: argparse.Namespace) -> int:
                 f"[bold yellow]warning:[/] {task.name}: seeds {first}-{first + args.episodes - 1}"
                 " are training-range seeds; these numbers may replay training episodes"
             )
+    policies: dict[str, Policy] = {}
     try:
-        policy = load_policy(args.policy, seed=args.seed)
+        names = {
+            t.name: default_policy(t.name) if args.policy == AUTO else args.policy for t in tasks
+        }
+        for name in dict.fromkeys(names.values()):
+            policies[name] = load_policy(name, seed=args.seed)
     except (ValueError, OSError) as exc:
         raise CLIError(str(exc)) from None
     if args.record and not args.record.endswith(".rrd"):
@@ -138,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
     recorded: list[str] = []
     for task in tasks:
         res = evaluate(
-            policy,
+            policies[names[task.name]],
             task,
             args.episodes,
             args.seed,
@@ -171,18 +177,23 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(json_safe(out)))
         return 0
     table = Table(
-        title=f"policy {results[0].policy}, {args.episodes} episodes per task",
+        title=f"policy {', '.join(dict.fromkeys(names.values()))}, "
+        f"{args.episodes} episodes per task",
         caption="d in m; mean d, fluct and in D count from the first capture (d < 100 m); "
         "fluct ss: over the second half of the episode (Table 4); capture: mean step; "
         "rate: episodes that capture (docs/metrics.md)",
     )
     table.add_column("task", no_wrap=True)
+    per_task = len(set(names.values())) > 1
+    if per_task:
+        table.add_column("policy", no_wrap=True)
     for col in ("return", "std", "min d", "mean d", "fluct", "fluct ss", "in D", "capture", "rate"):
         table.add_column(col, justify="right")
     for r in results:
         s = r.summary
         table.add_row(
             r.task,
+            *([names[r.task]] if per_task else []),
             _row(s["mean_return"]),
             _row(s["std_return"]),
             _row(s["min_distance"]),

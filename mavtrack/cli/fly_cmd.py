@@ -26,15 +26,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "policy's Eq. 5 action as SET_POSITION_TARGET_LOCAL_NED velocity + yaw (mask "
             "2503) at the trained 1 s decision period, re-sent at 20 Hz, with failsafes. "
             "`mavtrack fly --sim` starts `mavtrack sim` on loopback and flies one 400-step "
-            "episode per --episodes. The default policy is pursuit: no learned policy "
-            "beats it yet (docs/algorithm.md). See docs/fly.md."
+            "episode per --episodes. The default policy is pursuit, except on the sim tasks "
+            "where a shipped learned policy beats it on held-out seeds (policies/defaults.toml"
+            ": evasive, circle). See docs/fly.md."
         ),
     )
     p.add_argument(
         "--policy",
-        default="pursuit",
-        help="built-in (pursuit, random, hold) or an exported policy / checkpoint file "
-        "(default: pursuit, the best tracker so far)",
+        default="auto",
+        help="auto (default): with --sim, the policy policies/defaults.toml names for the "
+        "sim's task (pursuit unless a shipped policy beats it there), else pursuit; or a "
+        "built-in (pursuit, random, hold), a shipped policy's name, or an exported policy / "
+        "checkpoint file",
     )
     link = p.add_argument_group("link")
     link.add_argument(
@@ -483,10 +486,12 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from mavtrack.fly.report import flight_dict, metrics_table, summary_dict
     from mavtrack.link import connection_string
-    from mavtrack.policy import load_policy
+    from mavtrack.policy import AUTO, default_policy, load_policy
 
     _validate(args)
     try:
+        if args.policy == AUTO:  # a real vehicle's target motion is unknown: pursuit
+            args.policy = default_policy(args.task if args.sim else None)
         policy = load_policy(args.policy)
     except (ValueError, OSError) as exc:
         raise CLIError(str(exc)) from None
