@@ -68,6 +68,19 @@ class Sent:
 
 
 @dataclass
+class Fix:
+    """A GLOBAL_POSITION_INT of the vehicle, as the proxy forwarded it."""
+
+    wall: float
+    stamp_s: float
+    lat_e7: int
+    lon_e7: int
+    vn: float
+    """North velocity, m/s (the message's cm/s)."""
+    ve: float
+
+
+@dataclass
 class Fault:
     """A drop rule, active from ``after`` vehicle seconds after the controller's first
     setpoint (its tracking start) for ``duration`` (None: to the end)."""
@@ -108,6 +121,8 @@ class Proxy(threading.Thread):
         self.refuse: dict[int, int] = {}
         """COMMAND_LONG id -> MAV_RESULT the proxy answers itself, as the vehicle."""
         self.sent: list[Sent] = []
+        self.fixes: list[Fix] = []
+        """Every vehicle GLOBAL_POSITION_INT seen (also those a fault then drops)."""
         self.stamp_s = 0.0
         self.stamp_wall = time.monotonic()
         self.stamped = False
@@ -154,6 +169,9 @@ class Proxy(threading.Thread):
                 self.stamp_s = struct.unpack_from("<I", padded(payload, 4))[0] * 1e-3
                 self.stamp_wall = now
                 self.stamped = True
+            if sysid == 1 and compid == 1 and msgid == GPI:
+                ms, lat, lon, _, _, vx, vy = struct.unpack_from("<Iiiiihh", padded(payload, 28))
+                self.fixes.append(Fix(now, ms * 1e-3, lat, lon, vx * 0.01, vy * 0.01))
             if sysid == 2:
                 kind = "target"
             elif sysid == 1 and msgid == HEARTBEAT:

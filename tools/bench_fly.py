@@ -1,0 +1,442 @@
+#!/usr/bin/env python3
+"""Timing of ``mavtrack fly``: decision latency, stream jitter, missed stream deadlines.
+
+Each row flies one simulated flight over real loopback UDP: the built-in simulator (the
+``mavtrack sim`` server, configured by its own CLI parser exactly as ``mavtrack fly --sim``
+starts it) runs as a child process that also logs, on the vehicle's side, when every
+setpoint arrives and when every GLOBAL_POSITION_INT left; the controller
+(:class:`mavtrack.fly.FlightController`, configured by ``mavtrack fly``'s own parser) runs
+in this process with a probe on its setpoint output. No live display runs meanwhile: it
+would take the CPU it measures.
+
+Reported per row (wall ms are milliseconds of the host's monotonic clock, which both
+processes share):
+
+- **decide**: decision latency, from the decision's due time t_k (the controller's vehicle
+  clock reaching it; the vehicle stamps the telemetry of t_k at that moment) to the
+  setpoint handed to the socket: wake-up, parsing what came in, observation, policy,
+  Eq. 5 -> Eq. 1, send. p50 / p99 / max, wall ms. The issue's goal: p99 <= 2 ms.
+- **compute**: ``mavtrack fly --json``'s ``decision_compute_ms``: the part from the loop
+  pass that decides to the send (observation, policy, setpoint, send).
+- **tel->sp**: on the vehicle's side, from its GLOBAL_POSITION_INT stamped t_k leaving it to
+  decision k's setpoint arriving in it (negative when the controller decided, on its
+  projection of the previous fix, before the fix of t_k was sent).
+- **jitter**: the intervals between consecutive setpoints as the vehicle receives them
+  (what the autopilot sees), while tracking: p50 / p99 of |interval - 1/stream_hz|, in
+  vehicle ms (the simulator's continuous clock) and in wall ms.
+- **missed**: 20 Hz slots without a setpoint at the vehicle (an interval of n periods,
+  rounded, misses n - 1 slots), and the controller's own count (``missed_stream_slots``);
+  ``late`` is ``late_decisions`` (a decision more than half a period late).
+
+    python tools/bench_fly.py                       # 1x (60 s), 10x and 20x (600 s each)
+    python tools/bench_fly.py --speedups 10,20 --policies pursuit,residual-pursuit
+    python tools/bench_fly.py --quick --json        # a 20 s smoke run, about 10 s wall
+
+The first policy flies at every speedup, the others at the highest one. A flight lasts
+``--duration`` vehicle seconds, or ``--max-wall`` wall seconds if that is shorter.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import resource
+import signal
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+MSG_SETPOINT = 84  # SET_POSITION_TARGET_LOCAL_NED
+MSG_GPI = 33  # GLOBAL_POSITION_INT
+QUICK = {"speedups": "20", "policies": "pursuit", "duration": 20.0, "alt": 10.0}
+
+
+# --- the vehicle's side (a child process) ------------------------------------------------
+
+
+def serve_vehicle(argv: list[str]) -> int:
+    """``--serve-vehicle OUT.npz SIM_ARGS...``: ``mavtrack sim`` with an arrival log.
+
+    Logs (wall, continuous vehicle time, stamp, vn, ve) of every setpoint datagram as it is
+    handled, and (stamp, wall) of every GLOBAL_POSITION_INT as it is sent; writes them and
+    the simulator's summary to OUT.npz on SIGTERM.
+    """
+    from mavtrack.cli import build_parser
+    from mavtrack.cli.sim_cmd import build_config
+    from sim.mavlink.server import SimServer
+
+    out, sim_args = argv[0], argv[1:]
+    config = build_config(build_parser().parse_args(["sim", *sim_args]))
+
+    class LoggingServer(SimServer):
+        def __init__(self, *a: Any, **kw: Any) -> None:
+            super().__init__(*a, **kw)
+            self.arrivals: list[tuple[float, float, float, float, float]] = []
+            self.fixes_sent: list[tuple[float, float]] = []
+            self.slips: list[tuple[float, float, float]] = []
+
+        def vehicle_now(self) -> float:
+            """The simulator's continuous time (its ticks run in 20 ms steps): the time its
+            clock lets it reach now, slip included (SlippingClock.sim_time, no side effect)."""
+            c = self.clock
+            t = c.inner.sim_time(0.0) - c.slipped_s
+            return min(t, self.time_s + c.max_lag_s)
+
+        def run_due_ticks(self, max_ticks: int = 100_000) -> int:
+            before = self.clock.slipped_s
+            n = super().run_due_ticks(max_ticks)
+            if self.clock.slipped_s != before:
+                self.slips.append((time.monotonic(), self.time_s, self.clock.slipped_s))
+            return n
+
+        def handle_datagram(self, data: bytes, sock: str, sender: Any) -> None:
+            if len(data) >= 12 and data[0] == 0xFD:
+                msgid = data[7] | data[8] << 8 | data[9] << 16
+                if msgid == MSG_SETPOINT:
+                    wall = time.monotonic()
+                    p = data[10 : 10 + data[1]].ljust(53, b"\0")
+                    stamp = struct.unpack_from("<I", p)[0] * 1e-3
+                    vn, ve = struct.unpack_from("<ff", p, 16)
+                    self.arrivals.append((wall, self.vehicle_now(), stamp, vn, ve))
+            super().handle_datagram(data, sock, sender)
+
+        def _send_telemetry(self, msg_id: int, snap: Any) -> None:
+            super()._send_telemetry(msg_id, snap)
+            if msg_id == MSG_GPI:
+                self.fixes_sent.append((self.time_s, time.monotonic()))
+
+    server = LoggingServer(config)
+    signal.signal(signal.SIGTERM, lambda *_: server.stop("SIGTERM"))
+    try:
+        summary = server.run()
+    finally:
+        server.close()
+    np.savez(
+        out,
+        arrivals=np.array(server.arrivals, dtype=np.float64).reshape(-1, 5),
+        fixes_sent=np.array(server.fixes_sent, dtype=np.float64).reshape(-1, 2),
+        slips=np.array(server.slips, dtype=np.float64).reshape(-1, 3),
+        summary=np.array(summary.to_json()),
+    )
+    return 0
+
+
+# --- the controller's side (this process) ------------------------------------------------
+
+
+@dataclass
+class Sent:
+    """One setpoint as the controller sent it."""
+
+    wall_before: float
+    wall_after: float
+    stamp_s: float
+    vn: float
+    ve: float
+    decision: bool
+    late_vehicle_s: float = 0.0
+    """For a decision: its clock's vehicle time at the send minus t_k."""
+    tracking: bool = False
+    t_k: float | None = None
+    """For a decision: its due time (vehicle s)."""
+
+
+def percentiles(values: Any, qs: tuple[float, ...] = (50, 99)) -> list[float | None]:
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return [None] * (len(qs) + 1)
+    return [float(np.percentile(v, q)) for q in qs] + [float(v.max())]
+
+
+def fly_row(policy_name: str, speedup: float, duration_s: float, args: argparse.Namespace) -> dict:
+    """Fly one flight with the vehicle-side log; returns the row's figures."""
+    from mavtrack.cli import build_parser
+    from mavtrack.cli.fly_cmd import build_config
+    from mavtrack.fly import FlightController
+    from mavtrack.fly.report import flight_dict
+    from mavtrack.fly.simchild import _die_with_parent
+    from mavtrack.link import CompanionLink, Identity
+    from mavtrack.policy import load_policy
+
+    policy = load_policy(policy_name)
+    steps = max(1, int(round(duration_s)))
+    fly_argv = ["fly", "--sim", "--policy", policy_name, "--speedup", f"{speedup:g}",
+                "--steps", str(steps), "--alt", f"{args.alt:g}", "--task", args.task]  # fmt: skip
+    fly_args = build_parser().parse_args(fly_argv)
+    config = build_config(fly_args, policy)
+    period = 1.0 / config.stream_hz
+    link = CompanionLink("udpin:127.0.0.1:0", Identity())
+    with tempfile.TemporaryDirectory() as tmp:
+        log_path = str(Path(tmp) / "vehicle.npz")
+        sim_args = ["--udp", f"127.0.0.1:{link.local_port}", "--task", args.task, "--speedup",
+                    f"{speedup:g}", "--target-start", "airborne", "--quiet"]  # fmt: skip
+        if args.seed is not None:
+            sim_args += ["--seed", str(args.seed)]
+        child = subprocess.Popen(
+            [sys.executable, os.path.abspath(__file__), "--serve-vehicle", log_path, *sim_args],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+            preexec_fn=_die_with_parent if sys.platform == "linux" else None,
+        )
+        load_before = os.getloadavg()
+        try:
+            link.connect(20.0)
+            ctl = FlightController(link, config, policy)
+            sent: list[Sent] = []
+            seen = [0]
+            pending: dict[str, Any] = {}
+            set_point, send_velocity = ctl._send_setpoint, link.send_velocity
+            dt = config.decision_period_s
+
+            def probed_setpoint(sp: Any) -> None:
+                decision = ctl.counters.decisions != seen[0] and ctl.phase == "tracking"
+                seen[0] = ctl.counters.decisions
+                pending.clear()
+                if decision:  # the decision branch set tracked_s = t_k + dt - t0 just before
+                    pending["t_k"] = ctl.tracked_s + ctl.t0 - dt
+                set_point(sp)
+
+            def probed_send(vn: float, ve: float, **kw: Any) -> None:
+                t_k = pending.pop("t_k", None)
+                late = 0.0 if t_k is None else ctl.clock.now() - t_k
+                before = time.monotonic()
+                send_velocity(vn, ve, **kw)
+                after = time.monotonic()
+                sent.append(Sent(before, after, kw.get("time_boot_ms", 0) * 1e-3,
+                                 float(np.float32(vn)), float(np.float32(ve)), t_k is not None,
+                                 late, ctl.phase == "tracking", t_k))  # fmt: skip
+
+            link.send_velocity = probed_send
+            ctl._send_setpoint = probed_setpoint
+            cpu0, wall0 = time.process_time(), time.monotonic()
+            child_cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            result = ctl.run()
+            cpu_s, wall_s = time.process_time() - cpu0, time.monotonic() - wall0
+        finally:
+            link.close()
+            if child.poll() is None:
+                child.send_signal(signal.SIGTERM)
+            try:
+                _, err = child.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                _, err = child.communicate()
+        ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+        sim_cpu_s = ru.ru_utime + ru.ru_stime - child_cpu0.ru_utime - child_cpu0.ru_stime
+        if not Path(log_path).exists():
+            raise RuntimeError(f"the simulator wrote no log: {err.strip()}")
+        log = np.load(log_path)
+        arrivals, fixes_sent, slips = log["arrivals"], log["fixes_sent"], log["slips"]
+        sim_summary = json.loads(str(log["summary"]))
+    load_after = os.getloadavg()
+    fly = flight_dict(result)
+    return analyse(
+        policy_name, speedup, period, sent, arrivals, fixes_sent, slips, fly, sim_summary,
+        {"controller_cpu_s": cpu_s, "controller_wall_s": wall_s, "sim_cpu_s": sim_cpu_s,
+         "load_before": load_before, "load_after": load_after},
+    )  # fmt: skip
+
+
+def analyse(
+    policy: str,
+    speedup: float,
+    period: float,
+    sent: list[Sent],
+    arrivals: np.ndarray,
+    fixes_sent: np.ndarray,
+    slips: np.ndarray,
+    fly: dict,
+    sim: dict,
+    host: dict,
+) -> dict:
+    """The row: the controller's probe and the vehicle's log, matched by stamp and value."""
+    tracking = [s for s in sent if s.tracking]
+    decisions = [s for s in tracking if s.decision]
+    decide_ms = [(s.late_vehicle_s / speedup + (s.wall_after - s.wall_before)) * 1e3
+                 for s in decisions]  # fmt: skip
+    # The vehicle's arrivals of the tracking setpoints: the stamps are non-decreasing and
+    # each send is one datagram, so match in order on (stamp, vn, ve).
+    keys = [(round(s.stamp_s, 3), float(s.vn), float(s.ve)) for s in sent]
+    arr_keys = [(round(a[2], 3), float(np.float32(a[3])), float(np.float32(a[4])))
+                for a in arrivals]  # fmt: skip
+    match: dict[int, int] = {}
+    j = 0
+    for i, k in enumerate(keys):
+        while j < len(arr_keys) and arr_keys[j] != k and arr_keys[j][0] <= k[0]:
+            j += 1
+        if j < len(arr_keys) and arr_keys[j] == k:
+            match[i] = j
+            j += 1
+    index = {id(s): i for i, s in enumerate(sent)}
+    got = [match[index[id(s)]] for s in tracking if index[id(s)] in match]
+    lost = len(tracking) - len(got)
+    a = arrivals[got] if got else np.zeros((0, 5))
+    iv_vehicle = np.diff(a[:, 1]) if len(a) > 1 else np.zeros(0)
+    iv_wall = np.diff(a[:, 0]) if len(a) > 1 else np.zeros(0)
+    jit_v = np.abs(iv_vehicle - period) * 1e3
+    jit_w = np.abs(iv_wall - period / speedup) * 1e3
+    missed_vehicle = int(np.sum(np.maximum(0, np.floor(iv_vehicle / period + 0.5) - 1)))
+    # tel->sp: the fix stamped t_k left the vehicle -> decision k's setpoint arrived there.
+    fix_wall = {round(t, 3): w for t, w in fixes_sent}
+    tel_sp = []
+    for s in decisions:
+        i = index[id(s)]
+        w = fix_wall.get(round(s.t_k, 3))
+        if i in match and w is not None:
+            tel_sp.append((arrivals[match[i], 0] - w) * 1e3)
+    # Vehicle time the simulator let slip (host too slow for its speedup) while tracking.
+    slipped = 0.0
+    if len(a) > 1 and len(slips):
+        inside = slips[(slips[:, 0] >= a[0, 0]) & (slips[:, 0] <= a[-1, 0])]
+        before = slips[slips[:, 0] < a[0, 0]]
+        if len(inside):
+            slipped = float(inside[-1, 2] - (before[-1, 2] if len(before) else 0.0))
+    c = fly
+    return {
+        "policy": policy,
+        "speedup": speedup,
+        "vehicle_s": c["vehicle_time_s"],
+        "wall_s": c["wall_time_s"],
+        "exit_code": c["exit_code"],
+        "reason": c["reason"],
+        "decisions": c["decisions"],
+        "setpoints_tracking": len(tracking),
+        "setpoints_unmatched": lost,
+        "decide_ms": percentiles(decide_ms),
+        "compute_ms": percentiles([]) if not decisions else [
+            c["decision_compute_ms"]["p50"], c["decision_compute_ms"]["p99"], None],
+        "tel_to_setpoint_ms": percentiles(tel_sp),
+        "jitter_vehicle_ms": percentiles(jit_v),
+        "jitter_wall_ms": percentiles(jit_w),
+        "interval_vehicle_ms": percentiles(iv_vehicle * 1e3, (1, 50, 99)),
+        "missed_slots_vehicle": missed_vehicle,
+        "missed_slots_controller": c["missed_stream_slots"],
+        "late_decisions": c["late_decisions"],
+        "max_setpoint_gap_s": c["max_setpoint_gap_s"],
+        "failsafe_entries": c["failsafe_entries"],
+        "metrics": c["metrics"],
+        "sim_slipped_tracking_s": slipped,
+        "sim": {k: sim.get(k) for k in ("real_time_factor", "clock_slipped_s", "events")},
+        "host": host,
+    }  # fmt: skip
+
+
+# --- the table ----------------------------------------------------------------------------
+
+
+def fmt(v: Any, digits: int = 2) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+def triple(v: list[float | None]) -> str:
+    return " / ".join(fmt(x) for x in v if x is not None) if v[0] is not None else "-"
+
+
+def table(rows: list[dict], title: str):
+    from rich.table import Table
+
+    t = Table(title=title, caption="ms wall unless said; p50 / p99 / max (jitter: p50 / p99)")
+    for col in ("policy", "speedup", "flown", "decide", "compute", "tel->sp", "jitter veh",
+                "jitter wall", "missed veh/ctl", "late", "load"):  # fmt: skip
+        t.add_column(col, justify="left" if col == "policy" else "right")
+    for r in rows:
+        h = r["host"]
+        t.add_row(
+            r["policy"],
+            f"{r['speedup']:g}x",
+            f"{r['vehicle_s']:.0f} s / {r['wall_s']:.0f} s",
+            triple(r["decide_ms"]),
+            triple(r["compute_ms"]),
+            triple(r["tel_to_setpoint_ms"]),
+            triple(r["jitter_vehicle_ms"][:2] + [None]),
+            triple(r["jitter_wall_ms"][:2] + [None]),
+            f"{r['missed_slots_vehicle']} / {r['missed_slots_controller']}",
+            str(r["late_decisions"]),
+            f"{h['load_before'][0]:.1f}",
+        )
+    return t
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        description="Decision latency, stream jitter and missed stream deadlines of "
+        "`mavtrack fly` against the built-in simulator over loopback UDP (docs/fly.md).",
+    )
+    p.add_argument("--speedups", default="1,10,20", help="comma list (default %(default)s)")
+    p.add_argument(
+        "--policies",
+        default="pursuit,residual-pursuit",
+        help="comma list; the first flies at every speedup, the rest at the highest "
+        "(default %(default)s)",
+    )
+    p.add_argument("--duration", type=float, default=600.0, metavar="S",
+                   help="vehicle seconds per flight (default %(default)g: 10 minutes)")  # fmt: skip
+    p.add_argument("--max-wall", type=float, default=60.0, metavar="S",
+                   help="cap a flight at this many wall seconds (default %(default)g)")  # fmt: skip
+    p.add_argument("--alt", type=float, default=20.0, help="tracking altitude, m (default 20)")
+    p.add_argument("--task", default="task1")
+    p.add_argument("--seed", type=int, help="target seed (default: the task's)")
+    p.add_argument("--quick", action="store_true",
+                   help="smoke run: 20 s of vehicle time at 20x with pursuit")  # fmt: skip
+    p.add_argument("--json", action="store_true", help="print the rows as JSON on stdout")
+    args = p.parse_args(argv)
+    if args.quick:
+        for k, v in QUICK.items():
+            setattr(args, k, v)
+    try:
+        args.speedup_list = [float(s) for s in args.speedups.split(",") if s.strip()]
+    except ValueError:
+        p.error(f"--speedups must be numbers, got {args.speedups!r}")
+    if not args.speedup_list or not all(0 < k <= 100 for k in args.speedup_list):
+        p.error("--speedups must be in (0, 100]")
+    args.policy_list = [s.strip() for s in args.policies.split(",") if s.strip()]
+    if not args.policy_list:
+        p.error("--policies must name at least one policy")
+    if not (args.duration >= 1 and args.max_wall > 0):
+        p.error("--duration must be >= 1 and --max-wall positive")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--serve-vehicle"]:
+        return serve_vehicle(argv[1:])
+    args = parse_args(argv)
+    plan = [(args.policy_list[0], k) for k in args.speedup_list]
+    plan += [(p, max(args.speedup_list)) for p in args.policy_list[1:]]
+    rows = []
+    for i, (pol, k) in enumerate(plan):
+        duration = min(args.duration, args.max_wall * k)
+        print(f"bench_fly: row {i + 1}/{len(plan)}: {pol} at {k:g}x, {duration:g} s of vehicle "
+              f"time (about {duration / k + 5:.0f} s wall)", file=sys.stderr, flush=True)  # fmt: skip
+        rows.append(fly_row(pol, k, duration, args))
+    if args.json:
+        print(json.dumps({"task": args.task, "cpus": os.cpu_count(), "rows": rows}))
+        return 0
+    from rich.console import Console
+
+    Console().print(table(rows, f"mavtrack fly timing, {args.task}, {os.cpu_count()} CPUs"))
+    for r in rows:
+        print(f"{r['policy']} {r['speedup']:g}x: {r['reason']}; {r['decisions']} decisions, "
+              f"{r['setpoints_tracking']} setpoints ({r['setpoints_unmatched']} not seen by the "
+              f"vehicle); failsafes {r['failsafe_entries'] or 'none'}; sim clock slipped "
+              f"{r['sim']['clock_slipped_s']} s; controller CPU {r['host']['controller_cpu_s']:.1f}"
+              f" s in {r['host']['controller_wall_s']:.1f} s wall")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
