@@ -105,6 +105,23 @@ def test_vehicle_time_interpolates_by_wall_time_times_speedup():
     assert clock.now() == pytest.approx(0.1)
 
 
+def test_a_stamp_that_arrived_late_does_not_set_the_clock_back():
+    """At 20x, 1 ms of wall delay on the link is 20 ms of vehicle time: a stamp up to
+    2 ms wall behind the estimate (LATE_WALL_S) only pulls it back by 10 %, so the
+    setpoint stream does not stutter with the delivery delay of each telemetry message."""
+    wall = [100.0]
+    clock = VehicleClock(speedup=20.0, wall=lambda: wall[0])
+    clock.observe(5000)
+    wall[0] += 0.01  # 5.2 s
+    assert not clock.observe(5180)  # 20 ms behind: late, not slow
+    assert clock.now() == pytest.approx(5.198) and clock.late_stamps == 1
+    clock.observe(5300)  # ahead of the estimate: it was the late one, re-anchor
+    assert clock.now() == pytest.approx(5.3)
+    wall[0] += 0.01
+    clock.observe(5400)  # 100 ms behind (5 ms wall): a slower vehicle, re-anchor
+    assert clock.now() == pytest.approx(5.4)
+
+
 def test_setpoints_follow_eq5_and_eq1_and_respect_the_limits():
     state = make_state(0.0, 900.0, 0.0, 10.0)
     sp = decide_setpoint(np.array([0.1, 0.5]), state, UAV_LIMITS)

@@ -24,9 +24,13 @@ processes share):
 - **jitter**: the intervals between consecutive setpoints as the vehicle receives them
   (what the autopilot sees), while tracking: p50 / p99 of |interval - 1/stream_hz|, in
   vehicle ms (the simulator's continuous clock) and in wall ms.
-- **missed**: 20 Hz slots without a setpoint at the vehicle (an interval of n periods,
-  rounded, misses n - 1 slots), and the controller's own count (``missed_stream_slots``);
-  ``late`` is ``late_decisions`` (a decision more than half a period late).
+- **missed**: 20 Hz slots without a setpoint at the vehicle, and the controller's own
+  count (``missed_stream_slots``, slots it sent a period or more late, so skipped). A
+  slot's setpoint may come up to a period late, when the next one is due; so two
+  setpoints n + 1 or more periods apart at the vehicle leave n slots provably empty. Also
+  counted (JSON): intervals of 1.5 periods or more at the vehicle (a setpoint more than
+  half a period late). ``late`` is ``late_decisions`` (a decision half a decision period
+  late or more).
 
     python tools/bench_fly.py                       # 1x (60 s), 10x and 20x (600 s each)
     python tools/bench_fly.py --speedups 10,20 --policies pursuit,residual-pursuit
@@ -40,7 +44,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import resource
 import signal
@@ -142,9 +145,7 @@ class Sent:
     stamp_s: float
     vn: float
     ve: float
-    decision: bool
-    late_vehicle_s: float = 0.0
-    """For a decision: its clock's vehicle time at the send minus t_k."""
+    decision: bool = False
     tracking: bool = False
     t_k: float | None = None
     """For a decision: its due time (vehicle s)."""
@@ -169,7 +170,7 @@ def fly_row(policy_name: str, speedup: float, duration_s: float, args: argparse.
     from mavtrack.policy import load_policy
 
     policy = load_policy(policy_name)
-    steps = max(1, int(round(duration_s)))
+    steps = max(1, round(duration_s))
     fly_argv = ["fly", "--sim", "--policy", policy_name, "--speedup", f"{speedup:g}",
                 "--steps", str(steps), "--alt", f"{args.alt:g}", "--task", args.task]  # fmt: skip
     fly_args = build_parser().parse_args(fly_argv)
@@ -196,31 +197,17 @@ def fly_row(policy_name: str, speedup: float, duration_s: float, args: argparse.
             link.connect(20.0)
             ctl = FlightController(link, config, policy)
             sent: list[Sent] = []
-            seen = [0]
-            pending: dict[str, Any] = {}
-            set_point, send_velocity = ctl._send_setpoint, link.send_velocity
-            dt = config.decision_period_s
-
-            def probed_setpoint(sp: Any) -> None:
-                decision = ctl.counters.decisions != seen[0] and ctl.phase == "tracking"
-                seen[0] = ctl.counters.decisions
-                pending.clear()
-                if decision:  # the decision branch set tracked_s = t_k + dt - t0 just before
-                    pending["t_k"] = ctl.tracked_s + ctl.t0 - dt
-                set_point(sp)
+            send_velocity = link.send_velocity
 
             def probed_send(vn: float, ve: float, **kw: Any) -> None:
-                t_k = pending.pop("t_k", None)
-                late = 0.0 if t_k is None else ctl.clock.now() - t_k
                 before = time.monotonic()
                 send_velocity(vn, ve, **kw)
                 after = time.monotonic()
                 sent.append(Sent(before, after, kw.get("time_boot_ms", 0) * 1e-3,
-                                 float(np.float32(vn)), float(np.float32(ve)), t_k is not None,
-                                 late, ctl.phase == "tracking", t_k))  # fmt: skip
+                                 float(np.float32(vn)), float(np.float32(ve)),
+                                 tracking=ctl.phase == "tracking"))  # fmt: skip
 
             link.send_velocity = probed_send
-            ctl._send_setpoint = probed_setpoint
             cpu0, wall0 = time.process_time(), time.monotonic()
             child_cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             result = ctl.run()
@@ -242,7 +229,26 @@ def fly_row(policy_name: str, speedup: float, duration_s: float, args: argparse.
         arrivals, fixes_sent, slips = log["arrivals"], log["fixes_sent"], log["slips"]
         sim_summary = json.loads(str(log["summary"]))
     load_after = os.getloadavg()
+    # Which sends were decisions: the controller notes (t_k, wall just before the send).
+    j = 0
+    for t_k, wall_send in result.decision_sends:
+        while j < len(sent) and sent[j].wall_before < wall_send:
+            j += 1
+        if j < len(sent):
+            sent[j].decision, sent[j].t_k = True, t_k
     fly = flight_dict(result)
+    fly["decide_ms"] = percentiles(result.decision_due_latency_ms)
+    fly["compute_ms"] = percentiles(result.decision_latency_ms)
+    if args.raw:
+        Path(args.raw).mkdir(parents=True, exist_ok=True)
+        np.savez(
+            Path(args.raw) / f"{policy_name}-{speedup:g}x.npz",
+            sent=np.array([[s.wall_before, s.wall_after, s.stamp_s, s.vn, s.ve, s.decision,
+                            s.tracking, np.nan if s.t_k is None else s.t_k] for s in sent]),
+            arrivals=arrivals, fixes_sent=fixes_sent, slips=slips,
+            decide_ms=np.array(result.decision_due_latency_ms),
+            compute_ms=np.array(result.decision_latency_ms),
+        )  # fmt: skip
     return analyse(
         policy_name, speedup, period, sent, arrivals, fixes_sent, slips, fly, sim_summary,
         {"controller_cpu_s": cpu_s, "controller_wall_s": wall_s, "sim_cpu_s": sim_cpu_s,
@@ -265,8 +271,6 @@ def analyse(
     """The row: the controller's probe and the vehicle's log, matched by stamp and value."""
     tracking = [s for s in sent if s.tracking]
     decisions = [s for s in tracking if s.decision]
-    decide_ms = [(s.late_vehicle_s / speedup + (s.wall_after - s.wall_before)) * 1e3
-                 for s in decisions]  # fmt: skip
     # The vehicle's arrivals of the tracking setpoints: the stamps are non-decreasing and
     # each send is one datagram, so match in order on (stamp, vn, ve).
     keys = [(round(s.stamp_s, 3), float(s.vn), float(s.ve)) for s in sent]
@@ -288,7 +292,10 @@ def analyse(
     iv_wall = np.diff(a[:, 0]) if len(a) > 1 else np.zeros(0)
     jit_v = np.abs(iv_vehicle - period) * 1e3
     jit_w = np.abs(iv_wall - period / speedup) * 1e3
-    missed_vehicle = int(np.sum(np.maximum(0, np.floor(iv_vehicle / period + 0.5) - 1)))
+    # A slot's setpoint may come up to a period late (then the next slot's is due): two
+    # setpoints n + 1 or more periods apart leave n slots provably without one.
+    missed_vehicle = int(np.sum(np.maximum(0, np.floor(iv_vehicle / period + 1e-9) - 1)))
+    halfway_vehicle = int(np.sum(iv_vehicle >= 1.5 * period))
     # tel->sp: the fix stamped t_k left the vehicle -> decision k's setpoint arrived there.
     fix_wall = {round(t, 3): w for t, w in fixes_sent}
     tel_sp = []
@@ -308,6 +315,7 @@ def analyse(
     return {
         "policy": policy,
         "speedup": speedup,
+        "stream_hz": 1.0 / period,
         "vehicle_s": c["vehicle_time_s"],
         "wall_s": c["wall_time_s"],
         "exit_code": c["exit_code"],
@@ -315,14 +323,14 @@ def analyse(
         "decisions": c["decisions"],
         "setpoints_tracking": len(tracking),
         "setpoints_unmatched": lost,
-        "decide_ms": percentiles(decide_ms),
-        "compute_ms": percentiles([]) if not decisions else [
-            c["decision_compute_ms"]["p50"], c["decision_compute_ms"]["p99"], None],
+        "decide_ms": c["decide_ms"],
+        "compute_ms": c["compute_ms"],
         "tel_to_setpoint_ms": percentiles(tel_sp),
         "jitter_vehicle_ms": percentiles(jit_v),
         "jitter_wall_ms": percentiles(jit_w),
         "interval_vehicle_ms": percentiles(iv_vehicle * 1e3, (1, 50, 99)),
         "missed_slots_vehicle": missed_vehicle,
+        "gaps_over_1.5_periods_vehicle": halfway_vehicle,
         "missed_slots_controller": c["missed_stream_slots"],
         "late_decisions": c["late_decisions"],
         "max_setpoint_gap_s": c["max_setpoint_gap_s"],
@@ -345,29 +353,44 @@ def triple(v: list[float | None]) -> str:
     return " / ".join(fmt(x) for x in v if x is not None) if v[0] is not None else "-"
 
 
+COLUMNS = ("policy", "speedup", "flown (vehicle / wall s)", "decide ms", "compute ms",
+           "tel->sp ms", "jitter vehicle ms", "jitter wall ms",
+           "missed slots veh / ctl (gaps >= 1.5 P)", "late", "load")  # fmt: skip
+
+
+def cells(r: dict) -> list[str]:
+    slots = round(r["vehicle_s"] * r["stream_hz"])
+    return [
+        r["policy"],
+        f"{r['speedup']:g}x",
+        f"{r['vehicle_s']:.0f} / {r['wall_s']:.1f}",
+        triple(r["decide_ms"]),
+        triple(r["compute_ms"]),
+        triple(r["tel_to_setpoint_ms"]),
+        triple([*r["jitter_vehicle_ms"][:2], None]),
+        triple([*r["jitter_wall_ms"][:2], None]),
+        f"{r['missed_slots_vehicle']} / {r['missed_slots_controller']} of {slots}"
+        f" ({r['gaps_over_1.5_periods_vehicle']})",
+        str(r["late_decisions"]),
+        f"{r['host']['load_before'][0]:.1f}",
+    ]
+
+
 def table(rows: list[dict], title: str):
     from rich.table import Table
 
-    t = Table(title=title, caption="ms wall unless said; p50 / p99 / max (jitter: p50 / p99)")
-    for col in ("policy", "speedup", "flown", "decide", "compute", "tel->sp", "jitter veh",
-                "jitter wall", "missed veh/ctl", "late", "load"):  # fmt: skip
+    t = Table(title=title, caption="p50 / p99 / max; jitter: p50 / p99 of |interval - 50 ms|")
+    for col in COLUMNS:
         t.add_column(col, justify="left" if col == "policy" else "right")
     for r in rows:
-        h = r["host"]
-        t.add_row(
-            r["policy"],
-            f"{r['speedup']:g}x",
-            f"{r['vehicle_s']:.0f} s / {r['wall_s']:.0f} s",
-            triple(r["decide_ms"]),
-            triple(r["compute_ms"]),
-            triple(r["tel_to_setpoint_ms"]),
-            triple(r["jitter_vehicle_ms"][:2] + [None]),
-            triple(r["jitter_wall_ms"][:2] + [None]),
-            f"{r['missed_slots_vehicle']} / {r['missed_slots_controller']}",
-            str(r["late_decisions"]),
-            f"{h['load_before'][0]:.1f}",
-        )
+        t.add_row(*cells(r))
     return t
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    lines += ["| " + " | ".join(cells(r)) + " |" for r in rows]
+    return "\n".join(lines)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -392,6 +415,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--quick", action="store_true",
                    help="smoke run: 20 s of vehicle time at 20x with pursuit")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print the rows as JSON on stdout")
+    p.add_argument("--markdown", action="store_true", help="print the table as Markdown")
+    p.add_argument("--save", metavar="FILE.json", help="also write the rows as JSON to FILE")
+    p.add_argument("--raw", metavar="DIR", help="also save each row's per-setpoint logs (.npz)")
     args = p.parse_args(argv)
     if args.quick:
         for k, v in QUICK.items():
@@ -420,21 +446,31 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for i, (pol, k) in enumerate(plan):
         duration = min(args.duration, args.max_wall * k)
+        wall = duration / k + 5
         print(f"bench_fly: row {i + 1}/{len(plan)}: {pol} at {k:g}x, {duration:g} s of vehicle "
-              f"time (about {duration / k + 5:.0f} s wall)", file=sys.stderr, flush=True)  # fmt: skip
+              f"time (about {wall:.0f} s wall)", file=sys.stderr, flush=True)  # fmt: skip
         rows.append(fly_row(pol, k, duration, args))
+    doc = {"task": args.task, "cpus": os.cpu_count(), "argv": argv, "rows": rows}
+    if args.save:
+        Path(args.save).write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
     if args.json:
-        print(json.dumps({"task": args.task, "cpus": os.cpu_count(), "rows": rows}))
+        print(json.dumps(doc))
         return 0
-    from rich.console import Console
+    if args.markdown:
+        print(markdown(rows))
+    else:
+        from rich.console import Console
 
-    Console().print(table(rows, f"mavtrack fly timing, {args.task}, {os.cpu_count()} CPUs"))
+        console = Console()
+        console.width = max(console.width, 160)  # the table is wide; a pipe gets 80 columns
+        console.print(table(rows, f"mavtrack fly timing, {args.task}, {os.cpu_count()} CPUs"))
     for r in rows:
         print(f"{r['policy']} {r['speedup']:g}x: {r['reason']}; {r['decisions']} decisions, "
               f"{r['setpoints_tracking']} setpoints ({r['setpoints_unmatched']} not seen by the "
-              f"vehicle); failsafes {r['failsafe_entries'] or 'none'}; sim clock slipped "
-              f"{r['sim']['clock_slipped_s']} s; controller CPU {r['host']['controller_cpu_s']:.1f}"
-              f" s in {r['host']['controller_wall_s']:.1f} s wall")  # fmt: skip
+              f"vehicle); failsafes {r['failsafe_entries'] or 'none'}; the simulator's clock "
+              f"slipped {r['sim_slipped_tracking_s']:.2f} s while tracking; CPU: controller "
+              f"{r['host']['controller_cpu_s']:.1f} s, simulator {r['host']['sim_cpu_s']:.1f} s, "
+              f"in {r['host']['controller_wall_s']:.1f} s wall")  # fmt: skip
     return 0
 
 

@@ -9,7 +9,8 @@ One thread, one loop pass per input or deadline (all deadlines in vehicle time):
   distance and Eq. 9 reward are taken, and (no failsafe) the policy acts on the env's
   exact Eq. 4 observation; its action becomes a 2503 setpoint (:mod:`.setpoints`);
 - the current setpoint is re-sent at ``stream_hz`` (20 Hz) of vehicle time in between,
-  so GUID_TIMEOUT and PX4's offboard loss never fire in normal flight;
+  so GUID_TIMEOUT and PX4's offboard loss never fire in normal flight; a decision's
+  setpoint goes out first in its pass and takes the stream slot of t_k;
 - a 1 Hz companion HEARTBEAT;
 - the failsafes of :mod:`.failsafe`, highest priority first.
 
@@ -155,6 +156,13 @@ class FlightResult:
     wall_time_s: float = 0.0
     takeoff_wall_s: float | None = None
     decision_latency_ms: list[float] = field(default_factory=list)
+    """Per decision: wall ms from the loop pass that decides to its setpoint sent
+    (observation, policy, setpoint, send)."""
+    decision_due_latency_ms: list[float] = field(default_factory=list)
+    """Per decision: wall ms from its due time t_k (on the vehicle clock) to its setpoint
+    sent: wake-up, input parsing, observation, policy, setpoint, send."""
+    decision_sends: list[tuple[float, float]] = field(default_factory=list)
+    """Per decision sent: (t_k vehicle s, wall clock just before its send)."""
     sim_summary: str | None = None
     """``--sim``: the simulator's exit line."""
 
@@ -220,6 +228,9 @@ class FlightController:
         self.stream: Setpoint | None = None
         self.stream_enabled = False
         self.next_stream_t = 0.0
+        self.next_decision_t: float | None = None
+        """While tracking: the vehicle time of the next decision (its setpoint takes the
+        stream slot it falls in)."""
         self.next_heartbeat_t = 0.0
         self.next_status_wall = 0.0
         self.phase = "connecting"
@@ -310,31 +321,50 @@ class FlightController:
         self.next_stream_t = now + 1.0 / self.cfg.stream_hz
 
     def _service(self) -> None:
-        """Receive, and send what is due: heartbeat, setpoint stream, status."""
+        """Send a due stream slot, receive, then send the rest that is due: heartbeat,
+        status. The re-send goes first: it needs no new input, and a burst of telemetry
+        to parse would delay it."""
+        self._stream_if_due()
         self.link.poll()
         now = self.clock.now()
         if self.link.identity.heartbeat_hz > 0 and now >= self.next_heartbeat_t:
             self.link.send_heartbeat()
             self.next_heartbeat_t = now + 1.0 / self.link.identity.heartbeat_hz
-        if self.stream_enabled and self.stream is not None and now >= self.next_stream_t:
-            # Phase-locked slots: a late send does not push the later ones back; a slot
-            # missed entirely (more than a period late) is skipped and counted.
+        self._stream_if_due()  # the poll may have moved the clock past a slot
+        wall = self.wall()
+        if self.on_status is not None and wall >= self.next_status_wall:
+            self.next_status_wall = wall + self.cfg.status_period_s
+            self.on_status(self.status())
+
+    def _stream_if_due(self) -> None:
+        """Re-send the current setpoint if its stream slot has come. Phase-locked slots: a
+        late send does not push the later ones back; a slot missed entirely (more than a
+        period late) is skipped and counted."""
+        now = self.clock.now()
+        if self._stream_due_at() is not None and now >= self.next_stream_t:
             period = 1.0 / self.cfg.stream_hz
             slot = self.next_stream_t
             missed = int((now - slot) / period)
             self.counters.missed_stream_slots += missed
             self._send_setpoint(self.stream)
             self.next_stream_t = slot + (missed + 1) * period
-        wall = self.wall()
-        if self.on_status is not None and wall >= self.next_status_wall:
-            self.next_status_wall = wall + self.cfg.status_period_s
-            self.on_status(self.status())
+
+    def _stream_due_at(self) -> float | None:
+        """Vehicle time of the next stream re-send; None when nothing streams or when the
+        slot falls within half a period before the next decision: that decision's new
+        setpoint is sent in it (no stale re-send just before it)."""
+        if not self.stream_enabled or self.stream is None:
+            return None
+        nd = self.next_decision_t
+        if nd is not None and self.next_stream_t > nd - 0.5 / self.cfg.stream_hz:
+            return None
+        return self.next_stream_t
 
     def _wait(self, until_t: float) -> None:
         """Block for input until vehicle time ``until_t`` or the next stream/heartbeat slot."""
         deadlines = [until_t, self.next_heartbeat_t]
-        if self.stream_enabled and self.stream is not None:
-            deadlines.append(self.next_stream_t)
+        if (slot := self._stream_due_at()) is not None:
+            deadlines.append(slot)
         wall_s = self.clock.wall_until(min(deadlines))
         wall_s = min(wall_s, self.cfg.status_period_s, 0.2)
         self.link.wait_input(wall_s)
@@ -589,6 +619,7 @@ class FlightController:
         self.t0 = t0
         self.event("tracking", f"start: {cfg.steps or 'unlimited'} steps of {dt:g} s")
         next_decision = t0
+        self.next_decision_t = t0
         k = 0
         psi_prev: float | None = None
         last_action = np.zeros(2)
@@ -623,17 +654,19 @@ class FlightController:
                     # and count it; every step of the episode is still flown and scored.
                     self.counters.late_decisions += 1
                     next_decision = now
+                    self.next_decision_t = now
                 tk = next_decision
                 uav = self.estimate.state_at(tk)
                 tgt = self.tracker.position_at(tk) if self.tracker.fix is not None else None
-                psi = None
+                psi = d = None
                 if tgt is not None:
                     d = float(distance(uav, tgt))
                     psi = float(los_angle(uav, tgt))
                     self.last_distance = d
-                    if k >= 1 and psi_prev is not None:
-                        self._record_step(k, tk, uav, tgt, d, psi, psi_prev, last_action, last_sp)
+                record = tgt is not None and k >= 1 and psi_prev is not None
                 if cfg.steps is not None and k >= cfg.steps:
+                    if record:
+                        self._record_step(k, tk, uav, tgt, d, psi, psi_prev, last_action, last_sp)
                     return EXIT_OK, f"completed {cfg.steps} steps"
                 sp: Setpoint | None
                 action = np.zeros(2)
@@ -641,23 +674,36 @@ class FlightController:
                     obs = observation(uav[None], tgt[None], cfg.scales)
                     action = np.asarray(self.policy.act(obs), dtype=np.float64).reshape(-1)
                     sp = decide_setpoint(action, uav, self.limits, cfg.safety)
-                    self._count(sp, action)
                 elif fs.commanding:
                     sp = Setpoint.hold(uav[HEADING])
                 else:
                     sp = None
+                if sp is not None and fs.commanding:
+                    # Out first; the bookkeeping below waits. The decision's setpoint takes
+                    # the stream slot of t_k, and the re-sends go on from there.
+                    self.stream = sp
+                    t_send, wall_send = self.clock.now(), self.wall()
+                    self._send_setpoint(sp)
+                    wall_out = self.wall()
+                    self.result_latency.append((wall_out - wall_in) * 1e3)
+                    self.result_decision_due.append(
+                        ((t_send - tk) / cfg.speedup + wall_out - wall_send) * 1e3
+                    )
+                    self.result_decision_sends.append((tk, wall_send))
+                    self.next_stream_t = tk + 1.0 / cfg.stream_hz
+                if fs is Failsafe.OK and tgt is not None:
+                    self._count(sp, action)
+                if record:  # step k's distance and reward, for the action flown during it
+                    self._record_step(k, tk, uav, tgt, d, psi, psi_prev, last_action, last_sp)
                 self.counters.decisions += 1
                 self.decision_rate.add(now)
                 self.tracked_s = tk + dt - t0
-                if sp is not None and fs.commanding:
-                    self.stream = sp
-                    self._send_setpoint(sp)
-                    self.result_latency.append((self.wall() - wall_in) * 1e3)
                 last_action, last_sp = action, sp
                 psi_prev = psi
                 self.step = k
                 k += 1
                 next_decision += dt
+                self.next_decision_t = next_decision
             self._wait(next_decision)
 
     def _count(self, sp: Setpoint, action: np.ndarray) -> None:
@@ -748,6 +794,8 @@ class FlightController:
         self.result_target: list[list[float]] = []
         self.result_actions: list[list[float]] = []
         self.result_latency: list[float] = []
+        self.result_decision_due: list[float] = []
+        self.result_decision_sends: list[tuple[float, float]] = []
         self.takeoff_wall_s = None
         code, reason = EXIT_ERROR, "error"
         try:
@@ -763,6 +811,7 @@ class FlightController:
             code, reason = EXIT_ERROR, str(exc)
             self.event("error", reason, "ERROR")
         self.phase = "stopping"
+        self.next_decision_t = None
         if code in (EXIT_OK, EXIT_TARGET_LOST, EXIT_ERROR) and self.estimate is not None:
             try:
                 self.stop_vehicle(reason)
@@ -792,4 +841,6 @@ class FlightController:
             wall_time_s=self.wall() - self.wall0,
             takeoff_wall_s=self.takeoff_wall_s,
             decision_latency_ms=self.result_latency,
+            decision_due_latency_ms=self.result_decision_due,
+            decision_sends=self.result_decision_sends,
         )
