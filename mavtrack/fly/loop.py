@@ -386,6 +386,8 @@ class FlightController:
             if check_heartbeat:
                 self._check_heartbeat()
             self._service()
+            if cond():  # what just came in may be it: do not wait a pass for it
+                return
             now = self.clock.now()
             if deadline is not None and now > deadline:
                 raise FlightError(f"timed out after {timeout_t:g} s (vehicle time) {what}")
