@@ -52,7 +52,9 @@ def _filled_buffer(n_tasks: int, rows: int = 64) -> MultiTaskReplayBuffer:
 
 
 def test_meta_update_applies_eq14_to_target_nets_then_resets() -> None:
-    cfg = MetaTD3Config(hidden=(8, 8), batch_size=16, beta=0.3, meta_update_freq=4)
+    cfg = MetaTD3Config(
+        hidden=(8, 8), batch_size=16, beta=0.3, meta_update_freq=4, reset="meta_step"
+    )
     agent = MetaTD3(cfg, n_tasks=3, seed=0)
     buf = _filled_buffer(3)
     # Lines 4-5: every task starts as the meta nets.
@@ -102,7 +104,9 @@ def test_episode_reset_reading_keeps_task_nets_between_meta_steps() -> None:
 
 
 def test_optimizer_reset_option() -> None:
-    cfg = MetaTD3Config(hidden=(8,), batch_size=8, meta_update_freq=2, reset_optimizer=True)
+    cfg = MetaTD3Config(
+        hidden=(8,), batch_size=8, meta_update_freq=2, reset="meta_step", reset_optimizer=True
+    )
     agent = MetaTD3(cfg, n_tasks=2)
     buf = _filled_buffer(2)
     agent.train_step(buf)

@@ -90,9 +90,10 @@ class MetaTD3Config(TD3Config):
     """Eq. 14 as printed (``sum`` over tasks) or Reptile's ``mean`` (sum with beta / n)."""
     meta_source: Literal["target", "online"] = "target"
     """Which task nets enter Eq. 14: the target nets theta_hat (as printed) or the online."""
-    reset: Literal["meta_step", "episode"] = "meta_step"
-    """When task nets are reset from the meta nets (lines 26-27): after every meta step,
-    or once per episode (the reading where line 25 closes the ``for t`` loop)."""
+    reset: Literal["meta_step", "episode"] = "episode"
+    """When task nets are reset from the meta nets (lines 26-27): once per episode (the
+    reading where line 25 closes the ``for t`` loop; the default, on data: docs/results.md)
+    or after every meta step."""
     reset_optimizer: bool = False
     """Zero the task nets' Adam moments at each reset (the paper does not say)."""
 
