@@ -43,6 +43,7 @@ Sections (``--sections``; default ``e2e,update``):
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
 import subprocess
@@ -177,10 +178,11 @@ AUTOGRAD_MAIN = (
 
 
 def e2e_rows(
-    td3_episodes: int, meta_episodes: int, sb3_threads: list[str]
-) -> list[list[tuple[str, list[str]]]]:
-    """Two blocks (td3, meta-td3) of (name, argv) whole-process rows, SB3 rows first;
-    ``{out}`` is replaced by a fresh folder."""
+    td3_episodes: int, meta_episodes: int, sb3_threads: list[str], library: bool = True
+) -> dict[str, list[tuple[str, list[str]]]]:
+    """The blocks ``td3`` and ``meta`` of (name, argv) whole-process rows, SB3 rows first;
+    ``{out}`` is replaced by a fresh folder. ``library`` adds the rows whose update is
+    done by autograd and ``torch.optim.Adam(fused=True)``."""
     py = sys.executable
     ours = [py, "-m", "mavtrack", "train"]
     lib = [py, "-c", AUTOGRAD_MAIN, "train"]
@@ -191,43 +193,62 @@ def e2e_rows(
 
     def sb3_rows(steps: int, starts: int) -> list[tuple[str, list[str]]]:
         return [
-            (f"SB3 TD3 learn({steps}), {th} threads", [*sb3, str(steps), str(starts), th])
+            (f"SB3 TD3 learn({steps}), {th} thread(s)", [*sb3, str(steps), str(starts), th])
             for th in sb3_threads
         ]
 
-    return [
-        [
+    def ours_rows(name: str, args: list[str]) -> list[tuple[str, list[str]]]:
+        rows = [(name, [*ours, *args, "--out", "{out}"])]
+        if library:
+            rows.append((f"{name}, autograd + Adam(fused)", [*lib, *args, "--out", "{out}"]))
+        return rows
+
+    meta_name = f"mavtrack train --algo meta-td3 --episodes {meta_episodes}"
+    return {
+        "td3": [
             *sb3_rows(td3_steps, WARMUP),
-            (
-                f"mavtrack train --algo td3 --episodes {td3_episodes}",
-                [*ours, *td3, "--out", "{out}"],
-            ),
-            ("  same, autograd + Adam(fused)", [*lib, *td3, "--out", "{out}"]),
+            *ours_rows(f"mavtrack train --algo td3 --episodes {td3_episodes}", td3),
         ],
-        [
+        "meta": [
             *sb3_rows(meta_steps, 5 * WARMUP),
-            (
-                f"mavtrack train --algo meta-td3 --episodes {meta_episodes}",
-                [*ours, *meta, "--out", "{out}"],
-            ),
-            ("  same, autograd + Adam(fused)", [*lib, *meta, "--out", "{out}"]),
+            *ours_rows(meta_name, meta),
+            *ours_rows(f"{meta_name} --threads 2", [*meta, "--threads", "2"]),
         ],
-    ]
+    }
 
 
-def run_e2e(td3_episodes: int, meta_episodes: int, repeats: int, sb3_threads: list[str]) -> None:
-    blocks = e2e_rows(td3_episodes, meta_episodes, sb3_threads)
-    rows = [r for b in blocks for r in b]
-    times: list[list[float]] = [[] for _ in rows]
-    cpu: list[list[float]] = [[] for _ in rows]
-    choices: dict[int, str] = {}
+def cpu_times() -> tuple[float, float]:
+    """(steal, total) jiffies of all CPUs since boot (/proc/stat; zeros elsewhere)."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [float(v) for v in f.readline().split()[1:]]
+    except OSError:
+        return 0.0, 0.0
+    return (fields[7] if len(fields) > 7 else 0.0), sum(fields[:8])
+
+
+def run_e2e(
+    td3_episodes: int,
+    meta_episodes: int,
+    repeats: int,
+    sb3_threads: list[str],
+    blocks: list[str],
+    log_path: str | None,
+    library: bool = True,
+) -> None:
+    """Run ``repeats`` interleaved rounds of the rows of ``blocks``; append each run to
+    ``log_path`` (JSON lines) if given, then print the table of everything in the log."""
+    all_rows = e2e_rows(td3_episodes, meta_episodes, sb3_threads, library)
+    rows = [(blk, name, argv) for blk in blocks for name, argv in all_rows[blk]]
+    runs: list[dict[str, object]] = []
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), *sys.path])}
     print(f"e2e: {len(rows)} whole processes per round, {repeats} rounds", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(repeats):
-            for i, (name, argv) in enumerate(rows):
+            for i, (blk, name, argv) in enumerate(rows):
                 out = str(Path(tmp) / f"r{k}-{i}")
                 cmd = [a.replace("{out}", out) for a in argv]
+                steal0, total0 = cpu_times()
                 t = time.perf_counter()
                 with tempfile.TemporaryFile("w+") as log:
                     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
@@ -236,38 +257,65 @@ def run_e2e(td3_episodes: int, meta_episodes: int, repeats: int, sb3_threads: li
                     proc.returncode = os.waitstatus_to_exitcode(status)
                     log.seek(0)
                     text = log.read()
+                steal1, total1 = cpu_times()
                 if proc.returncode != 0:
                     raise SystemExit(f"{name} failed:\n{text[-2000:]}")
+                choice = ""
                 for line in text.splitlines():
                     if line.startswith("mavtrack train:"):
-                        choices[i] = line.split("; ", 1)[1]
-                times[i].append(dt)
-                cpu[i].append(usage.ru_utime + usage.ru_stime)
+                        choice = line.split("; ", 1)[1]
+                run = {
+                    "block": blk,
+                    "name": name,
+                    "wall_s": dt,
+                    "cpu_s": usage.ru_utime + usage.ru_stime,
+                    "steal": (steal1 - steal0) / max(total1 - total0, 1.0),
+                    "load1": os.getloadavg()[0],
+                    "choice": choice,
+                    "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                }
+                runs.append(run)
+                if log_path:
+                    with open(log_path, "a") as f:
+                        f.write(json.dumps(run) + "\n")
                 print(
-                    f"  round {k + 1}: {name:40s} {dt:6.1f} s, CPU {cpu[i][-1]:6.1f} s", flush=True
+                    f"  round {k + 1}: {name:55s} {dt:6.1f} s, CPU {run['cpu_s']:6.1f} s, "
+                    f"steal {run['steal']:.0%} {choice}",
+                    flush=True,
                 )
+    e2e_report(read_log(log_path) if log_path else runs)
+
+
+def read_log(path: str) -> list[dict[str, object]]:
+    with open(path) as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def e2e_report(runs: list[dict[str, object]]) -> None:
+    """The e2e table: per row the median wall and CPU time and their ratio to the
+    fastest SB3 row of the same block."""
     print()
     print("x SB3: the fastest SB3 row of the block (median) over this row's median.")
-    print("CPU: user + system seconds of the process (a 1-thread run's CPU time is close")
-    print("to its wall time on an idle machine; load from others inflates wall time).")
-    print("| run (whole process) | wall s, median | x SB3 | CPU s, median | x SB3 | wall runs |")
-    print("|---|---|---|---|---|---|")
-    first = 0
-    for block in blocks:
-        idx = range(first, first + len(block))
-        sb3 = [i for i in idx if rows[i][0].startswith("SB3")]
-        sb3_wall = min(statistics.median(times[i]) for i in sb3)
-        sb3_cpu = min(statistics.median(cpu[i]) for i in sb3)
-        for i in idx:
-            wall, c = statistics.median(times[i]), statistics.median(cpu[i])
-            runs = ", ".join(f"{t:.1f}" for t in times[i])
+    print("CPU: user + system seconds of the process; steal: the hypervisor's share of")
+    print("the machine's CPU time during the run (time the VM wanted but did not get).")
+    print("| run (whole process) | n | wall s, median | x SB3 | CPU s, median | x SB3 | steal |")
+    print("|---|---|---|---|---|---|---|")
+    for blk in dict.fromkeys(str(r["block"]) for r in runs):
+        names = list(dict.fromkeys(str(r["name"]) for r in runs if r["block"] == blk))
+        wall = {n: [float(r["wall_s"]) for r in runs if r["name"] == n] for n in names}  # type: ignore[arg-type]
+        cpu = {n: [float(r["cpu_s"]) for r in runs if r["name"] == n] for n in names}  # type: ignore[arg-type]
+        steal = {n: [float(r["steal"]) for r in runs if r["name"] == n] for n in names}  # type: ignore[arg-type]
+        sb3 = [n for n in names if n.startswith("SB3")]
+        sb3_wall = min(statistics.median(wall[n]) for n in sb3) if sb3 else float("nan")
+        sb3_cpu = min(statistics.median(cpu[n]) for n in sb3) if sb3 else float("nan")
+        for n in names:
+            w, c = statistics.median(wall[n]), statistics.median(cpu[n])
             print(
-                f"| {rows[i][0]} | {wall:.1f} | {sb3_wall / wall:.2f} | {c:.1f} "
-                f"| {sb3_cpu / c:.2f} | {runs} |"
+                f"| {n} | {len(wall[n])} | {w:.1f} | {sb3_wall / w:.2f} | {c:.1f} "
+                f"| {sb3_cpu / c:.2f} | {statistics.median(steal[n]):.0%} |"
             )
-        first += len(block)
-    for i, text in sorted(choices.items()):
-        print(f"{rows[i][0].strip()}: {text}")
+    for n, choice in {str(r["name"]): r["choice"] for r in runs if r["choice"]}.items():
+        print(f"{n}: {choice}")
 
 
 # ---- update: ms per update, hand-written vs library ------------------------------------------
@@ -318,11 +366,13 @@ def sb3_update() -> Callable[[ReplayBatch], None]:
     return lambda _batch: model.train(gradient_steps=1, batch_size=BATCH)
 
 
-def run_updates(chunks: int, reps: int) -> None:
-    torch.set_num_threads(1)
+def run_updates(chunks: int, reps: int, threads: int = 1) -> None:
+    torch.set_num_threads(threads)
+    clock = time.process_time if threads == 1 else time.perf_counter
+    what = "CPU ms (process time)" if threads == 1 else "wall ms"
     print(
-        f"update: CPU ms per update at 1 thread (process time, so other processes' load "
-        f"inflates it less than wall time), median of {chunks} interleaved chunks of {reps}"
+        f"update: {what} per update at {threads} thread(s), median of {chunks} "
+        f"interleaved chunks of {reps}"
     )
     print("| agents | dtype | " + " | ".join(UPDATE_VARIANTS) + " | SB3 2.9 train() |")
     print("|---|---|" + "---|" * (len(UPDATE_VARIANTS) + 1))
@@ -339,10 +389,10 @@ def run_updates(chunks: int, reps: int) -> None:
                     fn(batch)
             for _ in range(chunks):
                 for i, fn in enumerate(fns):
-                    t = time.process_time()
+                    t = clock()
                     for _ in range(reps):
                         fn(batch)
-                    ms[i].append((time.process_time() - t) / reps * 1e3)
+                    ms[i].append((clock() - t) / reps * 1e3)
             med = [statistics.median(m) for m in ms]
             cells = " | ".join(f"{m:.2f} ({m / med[0]:.2f})" for m in med)
             cells += "" if len(med) > len(UPDATE_VARIANTS) else " | -"
@@ -621,6 +671,13 @@ def main() -> None:
     )
     ap.add_argument("--quick", action="store_true", help="shorter runs")
     ap.add_argument("--repeats", type=int, default=3, help="e2e rounds (median)")
+    ap.add_argument("--blocks", default="td3,meta", help="e2e: blocks to run (td3,meta)")
+    ap.add_argument(
+        "--e2e-log", help="e2e: append each run to this JSON-lines file; the table covers it all"
+    )
+    ap.add_argument(
+        "--report", nargs="+", metavar="LOG", help="print the e2e table of these logs, run nothing"
+    )
     ap.add_argument("--td3-episodes", type=int, default=20, help="e2e: episodes of td3")
     ap.add_argument("--meta-episodes", type=int, default=4, help="e2e: episodes of meta-td3")
     ap.add_argument(
@@ -628,6 +685,13 @@ def main() -> None:
         nargs="+",
         default=["default"],
         help="e2e: SB3 rows at these torch thread counts ('default': torch's choice)",
+    )
+    ap.add_argument(
+        "--update-threads",
+        type=int,
+        nargs="+",
+        default=[1],
+        help="update: torch threads (1: CPU time; more: wall time)",
     )
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="bf16: seeds")
     ap.add_argument("--bf16-episodes", type=int, default=40, help="bf16: training episodes")
@@ -642,10 +706,21 @@ def main() -> None:
         args.steps, args.chunks, reps = 60, 3, 15
     sections = args.sections.split(",")
     print(f"torch {torch.__version__}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}")
+    if args.report:
+        e2e_report([r for path in args.report for r in read_log(path)])
+        return
     if "e2e" in sections:
-        run_e2e(args.td3_episodes, args.meta_episodes, args.repeats, args.sb3_threads)
+        run_e2e(
+            args.td3_episodes,
+            args.meta_episodes,
+            args.repeats,
+            args.sb3_threads,
+            args.blocks.split(","),
+            args.e2e_log,
+        )
     if "update" in sections:
-        run_updates(args.chunks, reps)
+        for th in args.update_threads:
+            run_updates(args.chunks, reps, th)
     if "bf16" in sections:
         run_bf16_learning(args.seeds, args.bf16_episodes)
     if "loop" in sections:
