@@ -133,6 +133,7 @@ def use_autograd() -> None:
     from mavtrack.learn.meta_td3 import MetaTD3
 
     TD3.update = autograd_update  # type: ignore[method-assign]
+    TD3.act = torch.no_grad()(TD3.act)  # type: ignore[method-assign]
     MetaTD3.reset_task_nets = torch.no_grad()(MetaTD3.reset_task_nets)  # type: ignore[method-assign]
 
 
@@ -212,7 +213,7 @@ def e2e_rows(
         "meta": [
             *sb3_rows(meta_steps, 5 * WARMUP),
             *ours_rows(meta_name, meta),
-            *ours_rows(f"{meta_name} --threads 2", [*meta, "--threads", "2"]),
+            (f"{meta_name} --threads 2", [*ours, *meta, "--threads", "2", "--out", "{out}"]),
         ],
     }
 
@@ -235,11 +236,17 @@ def run_e2e(
     blocks: list[str],
     log_path: str | None,
     library: bool = True,
+    only: list[int] | None = None,
 ) -> None:
     """Run ``repeats`` interleaved rounds of the rows of ``blocks``; append each run to
     ``log_path`` (JSON lines) if given, then print the table of everything in the log."""
     all_rows = e2e_rows(td3_episodes, meta_episodes, sb3_threads, library)
-    rows = [(blk, name, argv) for blk in blocks for name, argv in all_rows[blk]]
+    rows = [
+        (blk, name, argv)
+        for blk in blocks
+        for i, (name, argv) in enumerate(all_rows[blk])
+        if only is None or i in only
+    ]
     runs: list[dict[str, object]] = []
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), *sys.path])}
     print(f"e2e: {len(rows)} whole processes per round, {repeats} rounds", flush=True)
@@ -673,6 +680,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="e2e rounds (median)")
     ap.add_argument("--blocks", default="td3,meta", help="e2e: blocks to run (td3,meta)")
     ap.add_argument(
+        "--rows", help="e2e: run only these rows of each block (0-based, comma-separated)"
+    )
+    ap.add_argument(
         "--e2e-log", help="e2e: append each run to this JSON-lines file; the table covers it all"
     )
     ap.add_argument(
@@ -717,6 +727,7 @@ def main() -> None:
             args.sb3_threads,
             args.blocks.split(","),
             args.e2e_log,
+            only=[int(i) for i in args.rows.split(",")] if args.rows else None,
         )
     if "update" in sections:
         for th in args.update_threads:
