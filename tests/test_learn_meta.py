@@ -109,8 +109,11 @@ def test_optimizer_reset_option() -> None:
     )
     agent = MetaTD3(cfg, n_tasks=2)
     buf = _filled_buffer(2)
+    opt = agent.inner.critic_opt
+    w = opt.param_groups[0]["params"][0]
     agent.train_step(buf)
-    assert float(agent.inner.critic_opt.steps[0]) == 1
-    agent.train_step(buf)
-    assert float(agent.inner.critic_opt.steps[0]) == 0
-    assert all(float(t.abs().sum()) == 0 for t in agent.inner.critic_opt.exp_avgs)
+    assert float(opt.state[w]["step"]) == 1 and float(opt.state[w]["exp_avg"].abs().sum()) > 0
+    agent.train_step(buf)  # the meta step resets the task nets and forgets Adam's moments
+    assert len(opt.state) == 0
+    agent.train_step(buf)  # Adam starts afresh: step 1 again
+    assert float(opt.state[w]["step"]) == 1

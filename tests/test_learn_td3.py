@@ -1,5 +1,6 @@
-"""TD3 / DDPG: hand-written gradients vs autograd of the written-out losses (Eqs. 10-12,
-including their 2/N and -1/N scales), the Eq. 11 target, whole updates."""
+"""TD3 / DDPG: the gradients of the update's losses against autograd of the losses
+written out independently (Eqs. 10-12, including their 2/N and -1/N scales), the Eq. 11
+target, whole updates, the optimiser state across checkpoint layouts."""
 
 from __future__ import annotations
 
@@ -11,8 +12,6 @@ import torch
 
 from mavtrack.learn.buffers import ReplayBatch
 from mavtrack.learn.config import TD3Config, ddpg_config
-from mavtrack.learn.nets import Actor, Critic, mlp_backward, mlp_forward_cached
-from mavtrack.learn.optim import FusedAdam
 from mavtrack.learn.td3 import (
     TD3,
     actor_gradients,
@@ -24,39 +23,6 @@ from mavtrack.learn.td3 import (
 
 def _autograd_params(net: torch.nn.Module) -> list[torch.Tensor]:
     return [p.detach().clone().requires_grad_(True) for p in net.flat_params()]
-
-
-@pytest.mark.parametrize("tanh_out", [False, True])
-def test_mlp_backward_matches_autograd(tanh_out: bool) -> None:
-    g = torch.Generator().manual_seed(0)
-    net = Actor(3, (32, 16), generator=g) if tanh_out else Critic(3, (32, 16), 2, generator=g)
-    x = torch.randn(net.members, 7, net.sizes[0], generator=g, dtype=torch.float64)
-    params = [p.double() for p in net.flat_params()]
-    out, cache = mlp_forward_cached(x, params, tanh_out)
-    grad_out = torch.randn(out.shape, generator=g, dtype=torch.float64)
-    grads, dx = mlp_backward(params, cache, grad_out, tanh_out, input_grad=True)
-    ref = [p.clone().requires_grad_(True) for p in params]
-    xr = x.clone().requires_grad_(True)
-    out_ref, _ = mlp_forward_cached(xr, ref, tanh_out)
-    torch.testing.assert_close(out, out_ref.detach())
-    ref_grads = torch.autograd.grad(out_ref, [*ref, xr], grad_out)
-    for mine, theirs in zip([*grads, dx], ref_grads, strict=True):
-        torch.testing.assert_close(mine.double(), theirs, rtol=1e-5, atol=1e-6)
-
-
-def test_fused_adam_matches_torch_adam() -> None:
-    g = torch.Generator().manual_seed(1)
-    p1 = [torch.randn(3, 4, generator=g), torch.randn(3, 1, 4, generator=g)]
-    p2 = [p.clone().requires_grad_(True) for p in p1]
-    mine, ref = FusedAdam(p1, lr=1e-2), torch.optim.Adam(p2, lr=1e-2)
-    for _ in range(5):
-        grads = [torch.randn(p.shape, generator=g) for p in p1]
-        mine.step(grads)
-        for p, gr in zip(p2, grads, strict=True):
-            p.grad = gr.clone()
-        ref.step()
-    for a, b in zip(p1, p2, strict=True):
-        torch.testing.assert_close(a, b.detach())
 
 
 def test_td_target_clipped_double_q_and_termination() -> None:
@@ -157,7 +123,8 @@ def test_actor_gradients_are_autograd_of_eq10() -> None:
 
 @pytest.mark.parametrize("algo", ["td3", "ddpg"])
 def test_update_matches_autograd_reference(algo: str) -> None:
-    """Two updates (critic, then critic + actor + soft update) against an autograd TD3."""
+    """Two updates (critic, then critic + actor + soft update) against a TD3 written out
+    with the reference MLP and ``torch.optim.Adam``."""
     base = dict(hidden=(16, 16), batch_size=8, bf16=False)
     cfg = ddpg_config(**base) if algo == "ddpg" else TD3Config(**base)
     agent = TD3(cfg, agents=2, seed=3)
@@ -168,7 +135,7 @@ def test_update_matches_autograd_reference(algo: str) -> None:
 
     def q_all(params: list[torch.Tensor], s: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
         x = torch.cat([s, a], -1).repeat(cfg.n_critics, 1, 1)
-        return mlp_forward_cached(x, params)[0].view(cfg.n_critics, e, -1)
+        return _ref_mlp(x, params).view(cfg.n_critics, e, -1)
 
     for step in range(2):
         batch = _batch(e, 8, seed=step, terminated=(step == 1))
@@ -177,7 +144,7 @@ def test_update_matches_autograd_reference(algo: str) -> None:
         agent.update(batch)
         s, a, r, s2, term = batch
         with torch.no_grad():
-            next_a = mlp_forward_cached(s2, actor_t, tanh_out=True)[0]
+            next_a = _ref_mlp(s2, actor_t, tanh_out=True)
             if cfg.target_noise > 0:
                 eps = torch.randn(next_a.shape, generator=gen) * cfg.target_noise
                 next_a = (next_a + eps.clamp(-0.5, 0.5)).clamp(-1, 1)
@@ -187,7 +154,7 @@ def test_update_matches_autograd_reference(algo: str) -> None:
         loss.backward()
         opt_c.step()
         if (step + 1) % cfg.policy_delay == 0:
-            pi = mlp_forward_cached(s, actor, tanh_out=True)[0]
+            pi = _ref_mlp(s, actor, tanh_out=True)
             q1 = q_all([p.detach() for p in critic], s, pi)[0]
             opt_a.zero_grad()
             (-q1.mean(-1).sum()).backward()
@@ -254,3 +221,33 @@ def test_compiled_update_matches_eager() -> None:
         strict=True,
     ):
         torch.testing.assert_close(p, q, rtol=1e-4, atol=1e-5)
+
+
+def test_optimiser_state_of_earlier_checkpoints_loads() -> None:
+    """Checkpoints from before the library optimiser hold Adam's moments as lists
+    (``exp_avgs``, ``exp_avg_sqs``, ``steps``); loading them gives the same Adam state."""
+    cfg = TD3Config(hidden=(16, 16), batch_size=8, bf16=False)
+    src, dst = TD3(cfg, seed=0), TD3(cfg, seed=1)
+    for k in range(3):
+        src.update(_batch(1, 8, seed=k))
+    state = src.state_dict()
+    for name in ("actor_opt", "critic_opt"):
+        opt = getattr(src, name)
+        moments = [opt.state[p] for p in opt.param_groups[0]["params"]]
+        state[name] = {
+            "lr": opt.param_groups[0]["lr"],
+            "exp_avgs": [m["exp_avg"].clone() for m in moments],
+            "exp_avg_sqs": [m["exp_avg_sq"].clone() for m in moments],
+            "steps": [m["step"].clone() for m in moments],
+        }
+    dst.load_state_dict(state)
+    b = _batch(1, 8, seed=9)
+    src.update(b)
+    dst.update(b)
+    for p, q in zip(src._online + src._target, dst._online + dst._target, strict=True):
+        torch.testing.assert_close(p, q)
+    assert float(dst.critic_opt.state[dst.critic._flat[0]]["step"]) == 4
+    bad = src.state_dict()
+    bad["critic_opt"]["state"][0]["exp_avg"] = torch.zeros(3)
+    with pytest.raises(ValueError, match="shapes"):
+        dst.load_state_dict(bad)

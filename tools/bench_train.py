@@ -14,18 +14,21 @@ Sections (``--sections``; default ``e2e,update``):
       torch threads, default torch's own choice): 8000 env steps and 7000 updates each
       (``learning_starts`` 1000 for both).
     - ``mavtrack train --algo meta-td3 --episodes K --seed 0`` (5 tasks x K x 400 env
-      steps, 5 x (K x 400 - 1000) task-updates) against SB3 TD3 on task1 doing the same
-      number of env steps (``learn(5 x K x 400)``) and of updates (``learning_starts``
-      5000).
-    - The same ``mavtrack train`` commands with the update done by autograd (critic
-      weights detached in the actor step) and ``torch.optim.Adam(fused=True)``: the
-      library against the hand-written backward and ``FusedAdam``.
+      steps, 5 x (K x 400 - 1000) task-updates), at its defaults and with ``--threads 2``,
+      against one SB3 TD3 on task1 doing the same number of env steps
+      (``learn(5 x K x 400)``) and of updates (``learning_starts`` 5000) in one process:
+      SB3 pays one process start where training five SB3 agents one after another would
+      pay five.
+
+    ``--blocks``/``--rows`` pick rows and ``--e2e-log FILE`` appends each run to a JSON
+    lines file, so rounds can run as separate (short) invocations; ``--report FILE``
+    prints the medians of a log. Each run also records the hypervisor's steal share.
 
 ``update``
-    CPU milliseconds (process time) per update of the paper's nets (batch 256) on a fixed
-    batch, one agent and five stacked, fp32 and bf16, one thread: ours (hand-written
-    backward, ``FusedAdam``), ours with ``torch.optim.Adam(fused=True)``, autograd with
-    ``torch.optim.Adam(fused=True)``, and SB3's own ``train()`` step. Medians of
+    Milliseconds per update of the paper's nets (batch 256) on a fixed batch, one agent
+    and five stacked, fp32 and bf16 (ours: autograd with the critic weights detached in
+    the actor step, ``torch.optim.Adam(fused=True)``), and SB3's own ``train()`` step;
+    CPU time at one thread, wall time at more (``--update-threads``). Medians of
     interleaved chunks.
 
 ``bf16``
@@ -35,7 +38,7 @@ Sections (``--sections``; default ``e2e,update``):
     The older in-process table: task-updates/s of the training loop in chunks of env
     steps, ours against SB3 at 1 and 2 threads, batched against sequential.
 
-    python tools/bench_train.py             # e2e + update (not yet timed on an idle machine)
+    python tools/bench_train.py             # e2e + update
     python tools/bench_train.py --quick     # shorter e2e runs and update chunks
     python tools/bench_train.py --sections bf16
 """
@@ -59,8 +62,8 @@ import torch
 import mavtrack  # noqa: F401  (registers the env)
 from mavtrack.learn.buffers import MultiTaskReplayBuffer, ReplayBatch
 from mavtrack.learn.config import TD3Config, TrainConfig
-from mavtrack.learn.nets import ACT_DIM, OBS_DIM, cast, critic_input, mlp_forward
-from mavtrack.learn.td3 import TD3, target_policy_smoothing, td_target
+from mavtrack.learn.nets import ACT_DIM, OBS_DIM
+from mavtrack.learn.td3 import TD3
 from mavtrack.learn.train import Trainer
 from mavtrack.vector_env import TrackingVectorEnv
 from sim.tasks import TRAIN_TASKS
@@ -69,72 +72,6 @@ HIDDEN = 256
 BATCH = 256
 WARMUP = 1000
 """``learning_starts`` per task, ours' default (TD3Config) and given to SB3."""
-
-
-# ---- the library update: autograd + torch.optim.Adam(fused=True) -----------------------
-def autograd_update(self: TD3, batch: ReplayBatch) -> None:
-    """:meth:`TD3.update` by autograd and ``torch.optim.Adam(fused=True)``: the same
-    losses (Eq. 12; Eq. 10 through Q_theta_1 with the critic weights detached)."""
-    c = self.config
-    if not hasattr(self, "_lib_opts"):
-        for p in self._online:
-            p.requires_grad_(True)
-        self._lib_opts = (
-            torch.optim.Adam(self.critic.flat_params(), lr=c.critic_lr, fused=True),
-            torch.optim.Adam(self.actor.flat_params(), lr=c.actor_lr, fused=True),
-        )
-    critic_opt, actor_opt = self._lib_opts
-    s, a, r, s_next, terminated = batch
-    n_agents, n = s.shape[0], s.shape[1]
-    dt = self.dtype
-    with torch.no_grad():
-        eps = torch.randn((n_agents, n, ACT_DIM), generator=self.generator) * c.target_noise
-        next_a = mlp_forward(s_next, cast(self.actor_target.flat_params(), dt), tanh_out=True)
-        next_a = target_policy_smoothing(next_a, eps, c.target_noise_clip)
-        x_next = critic_input(s_next, next_a, c.n_critics)
-        q_next = mlp_forward(x_next, cast(self.critic_target.flat_params(), dt))
-        y = td_target(r, terminated, q_next.view(c.n_critics, n_agents, n), c.gamma)
-    critic_w = self.critic.flat_params()
-    q = mlp_forward(critic_input(s, a, c.n_critics), cast(critic_w, dt))
-    critic_loss = (q.view(c.n_critics, n_agents, n) - y).square().mean(-1).sum()
-    critic_opt.zero_grad(set_to_none=True)
-    critic_loss.backward()
-    critic_opt.step()
-    self.n_updates += 1
-    if self.n_updates % c.policy_delay != 0:
-        return
-    pi = mlp_forward(s, cast(self.actor.flat_params(), dt), tanh_out=True)
-    q1_w = [p[:n_agents].detach() for p in critic_w]
-    q1 = mlp_forward(torch.cat([s, pi], dim=-1), cast(q1_w, dt))
-    actor_opt.zero_grad(set_to_none=True)
-    (-q1.mean(dim=1).sum()).backward()
-    actor_opt.step()
-    with torch.no_grad():
-        torch._foreach_lerp_(self._target, self._online, c.tau)
-
-
-class _LibAdam:
-    """``torch.optim.Adam(fused=True)`` behind :class:`FusedAdam`'s ``step(grads)``."""
-
-    def __init__(self, params: list[torch.Tensor], lr: float) -> None:
-        self.params = params
-        for p in params:
-            p.requires_grad_(True)
-        self.opt = torch.optim.Adam(params, lr=lr, fused=True)
-
-    def step(self, grads: list[torch.Tensor]) -> None:
-        for p, g in zip(self.params, grads, strict=True):
-            p.grad = g
-        self.opt.step()
-
-
-def use_autograd() -> None:
-    """Make every TD3 (and so Meta-TD3's inner TD3) update by autograd from now on."""
-    from mavtrack.learn.meta_td3 import MetaTD3
-
-    TD3.update = autograd_update  # type: ignore[method-assign]
-    TD3.act = torch.no_grad()(TD3.act)  # type: ignore[method-assign]
-    MetaTD3.reset_task_nets = torch.no_grad()(MetaTD3.reset_task_nets)  # type: ignore[method-assign]
 
 
 # ---- e2e: whole processes ------------------------------------------------------------------
@@ -172,21 +109,17 @@ model.learn(total_timesteps=steps)
 """
 """SB3 2.9 TD3 with the paper's hyper-parameters (§4.1), the rest SB3's defaults."""
 
-AUTOGRAD_MAIN = (
-    "import sys; sys.argv[0] = 'mavtrack'; import bench_train; bench_train.use_autograd(); "
-    "from mavtrack.cli import main; sys.exit(main(sys.argv[1:]))"
-)
+
+OUT = "{out}"
 
 
 def e2e_rows(
-    td3_episodes: int, meta_episodes: int, sb3_threads: list[str], library: bool = True
+    td3_episodes: int, meta_episodes: int, sb3_threads: list[str]
 ) -> dict[str, list[tuple[str, list[str]]]]:
     """The blocks ``td3`` and ``meta`` of (name, argv) whole-process rows, SB3 rows first;
-    ``{out}`` is replaced by a fresh folder. ``library`` adds the rows whose update is
-    done by autograd and ``torch.optim.Adam(fused=True)``."""
+    ``{out}`` is replaced by a fresh folder."""
     py = sys.executable
     ours = [py, "-m", "mavtrack", "train"]
-    lib = [py, "-c", AUTOGRAD_MAIN, "train"]
     td3 = ["--algo", "td3", "--task", "task1", "--episodes", str(td3_episodes), "--seed", "0"]
     meta = ["--algo", "meta-td3", "--episodes", str(meta_episodes), "--seed", "0"]
     td3_steps, meta_steps = 400 * td3_episodes, 5 * 400 * meta_episodes
@@ -198,22 +131,19 @@ def e2e_rows(
             for th in sb3_threads
         ]
 
-    def ours_rows(name: str, args: list[str]) -> list[tuple[str, list[str]]]:
-        rows = [(name, [*ours, *args, "--out", "{out}"])]
-        if library:
-            rows.append((f"{name}, autograd + Adam(fused)", [*lib, *args, "--out", "{out}"]))
-        return rows
-
     meta_name = f"mavtrack train --algo meta-td3 --episodes {meta_episodes}"
     return {
         "td3": [
             *sb3_rows(td3_steps, WARMUP),
-            *ours_rows(f"mavtrack train --algo td3 --episodes {td3_episodes}", td3),
+            (
+                f"mavtrack train --algo td3 --episodes {td3_episodes}",
+                [*ours, *td3, "--out", "{out}"],
+            ),
         ],
         "meta": [
             *sb3_rows(meta_steps, 5 * WARMUP),
-            *ours_rows(meta_name, meta),
-            (f"{meta_name} --threads 2", [*ours, *meta, "--threads", "2", "--out", "{out}"]),
+            (meta_name, [*ours, *meta, "--out", OUT]),
+            (f"{meta_name} --threads 2", [*ours, *meta, "--threads", "2", "--out", OUT]),
         ],
     }
 
@@ -235,12 +165,11 @@ def run_e2e(
     sb3_threads: list[str],
     blocks: list[str],
     log_path: str | None,
-    library: bool = True,
     only: list[int] | None = None,
 ) -> None:
     """Run ``repeats`` interleaved rounds of the rows of ``blocks``; append each run to
     ``log_path`` (JSON lines) if given, then print the table of everything in the log."""
-    all_rows = e2e_rows(td3_episodes, meta_episodes, sb3_threads, library)
+    all_rows = e2e_rows(td3_episodes, meta_episodes, sb3_threads)
     rows = [
         (blk, name, argv)
         for blk in blocks
@@ -337,21 +266,9 @@ def fixed_batch(agents: int) -> ReplayBatch:
     )
 
 
-UPDATE_VARIANTS = (
-    "ours: hand-written backward + FusedAdam",
-    "hand-written backward + Adam(fused=True)",
-    "autograd + Adam(fused=True)",
-)
-
-
-def make_update_variant(name: str, cfg: TD3Config, agents: int) -> Callable[[ReplayBatch], None]:
-    agent = TD3(cfg, agents=agents)
-    if name.startswith("hand-written"):
-        agent.actor_opt = _LibAdam(agent.actor.flat_params(), cfg.actor_lr)  # type: ignore[assignment]
-        agent.critic_opt = _LibAdam(agent.critic.flat_params(), cfg.critic_lr)  # type: ignore[assignment]
-    if name.startswith("autograd"):
-        return lambda b: autograd_update(agent, b)
-    return agent.update
+def ours_update(cfg: TD3Config, agents: int) -> Callable[[ReplayBatch], None]:
+    """One :meth:`TD3.update` of ``agents`` stacked agents."""
+    return TD3(cfg, agents=agents).update
 
 
 def sb3_update() -> Callable[[ReplayBatch], None]:
@@ -381,13 +298,13 @@ def run_updates(chunks: int, reps: int, threads: int = 1) -> None:
         f"update: {what} per update at {threads} thread(s), median of {chunks} "
         f"interleaved chunks of {reps}"
     )
-    print("| agents | dtype | " + " | ".join(UPDATE_VARIANTS) + " | SB3 2.9 train() |")
-    print("|---|---|" + "---|" * (len(UPDATE_VARIANTS) + 1))
+    print("| agents | dtype | ours: autograd + Adam(fused=True) | SB3 2.9 train() |")
+    print("|---|---|---|---|")
     for agents in (1, 5):
         batch = fixed_batch(agents)
         for bf16 in (False, True):
             cfg = TD3Config(bf16=bf16)
-            fns = [make_update_variant(v, cfg, agents) for v in UPDATE_VARIANTS]
+            fns = [ours_update(cfg, agents)]
             if agents == 1 and not bf16:
                 fns.append(sb3_update())
             ms: list[list[float]] = [[] for _ in fns]
@@ -402,7 +319,7 @@ def run_updates(chunks: int, reps: int, threads: int = 1) -> None:
                     ms[i].append((clock() - t) / reps * 1e3)
             med = [statistics.median(m) for m in ms]
             cells = " | ".join(f"{m:.2f} ({m / med[0]:.2f})" for m in med)
-            cells += "" if len(med) > len(UPDATE_VARIANTS) else " | -"
+            cells += "" if len(med) > 1 else " | -"
             print(f"| {agents} | {'bf16' if bf16 else 'fp32'} | {cells} |", flush=True)
 
 

@@ -18,9 +18,10 @@ import torch
 from mavtrack.learn.buffers import MultiTaskReplayBuffer
 from mavtrack.learn.config import MetaTD3Config
 from mavtrack.learn.nets import Actor, Critic, EnsembleMLP
-from mavtrack.learn.td3 import TD3, check_shapes
+from mavtrack.learn.td3 import TD3, check_shapes, reset_adam
 
 
+@torch.no_grad()
 def meta_step(
     meta: list[torch.Tensor],
     task: list[torch.Tensor],
@@ -41,6 +42,7 @@ def meta_step(
         m.add_(step, alpha=beta)
 
 
+@torch.no_grad()
 def broadcast_members(dst: list[torch.Tensor], src: list[torch.Tensor]) -> None:
     """Set each task's copy in ``dst`` ``[G * n, ...]`` to ``src`` ``[G, ...]``."""
     for d, s in zip(dst, src, strict=True):
@@ -122,8 +124,8 @@ class MetaTD3:
             for net in nets:
                 broadcast_members(net.flat_params(), meta.flat_params())
         if self.config.reset_optimizer:
-            inner.actor_opt.reset()
-            inner.critic_opt.reset()
+            reset_adam(inner.actor_opt)
+            reset_adam(inner.critic_opt)
 
     def state_dict(self) -> dict[str, Any]:
         return {

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -49,89 +48,28 @@ class EnsembleLinear(nn.Module):
 def mlp_forward(
     x: torch.Tensor, params: Sequence[torch.Tensor], tanh_out: bool = False
 ) -> torch.Tensor:
-    """ReLU MLP over stacked ``(weight, bias)`` pairs ``params = [W1, b1, W2, b2, ...]``."""
-    out, _ = mlp_forward_cached(x, params, tanh_out)
-    return out
+    """ReLU MLP over stacked ``(weight, bias)`` pairs ``params = [W1, b1, W2, b2, ...]``.
 
-
-def mlp_forward_cached(
-    x: torch.Tensor, params: Sequence[torch.Tensor], tanh_out: bool = False
-) -> tuple[torch.Tensor, MLPCache]:
-    """The MLP's output (fp32) and what :func:`mlp_backward` needs.
-
-    Each layer runs in the dtype of its weight (bf16 weights from :func:`cast` give
-    bf16 products and activations); the output is fp32.
+    Each layer runs in the dtype of its weight (bf16 weights from :func:`cast` give bf16
+    products and activations); the output is fp32. Differentiable: updates take their
+    gradients from autograd (:mod:`mavtrack.learn.td3`).
     """
     n = len(params) // 2
-    inputs: list[torch.Tensor] = []
-    acts: list[torch.Tensor] = []
     for k in range(n):
         w, b = params[2 * k], params[2 * k + 1]
-        x_in = x.to(w.dtype)
-        inputs.append(x_in)
-        z = torch.baddbmm(b, x_in, w)
+        x = torch.baddbmm(b, x.to(w.dtype), w)
         if k < n - 1:
-            x = torch.relu_(z)  # z is fresh: in place saves an allocation
-            acts.append(x)
-        else:
-            x = z.float()
-    if tanh_out:
-        x = torch.tanh(x)
-        acts.append(x)  # the output, for tanh's derivative 1 - y^2
-    return x, MLPCache(inputs, acts)
-
-
-class MLPCache(NamedTuple):
-    inputs: list[torch.Tensor]
-    """Each layer's input, in that layer's weight dtype (for dW)."""
-    acts: list[torch.Tensor]
-    """Post-ReLU activations (the ReLU masks), then the fp32 tanh output if any."""
-
-
-def mlp_backward(
-    params: Sequence[torch.Tensor],
-    cache: MLPCache,
-    grad_out: torch.Tensor,
-    tanh_out: bool = False,
-    weight_grads: bool = True,
-    input_grad: bool = False,
-) -> tuple[list[torch.Tensor] | None, torch.Tensor | None]:
-    """Hand-written backward pass of :func:`mlp_forward_cached`.
-
-    Returns fp32 gradients ``[dW1, db1, ...]`` (if ``weight_grads``) and dL/dx (if
-    ``input_grad``). It is the chain rule of a ReLU MLP, one ``bmm`` per product, with
-    no autograd graph: ``dz_k = dh_k * 1[h_k > 0]``, ``dW_k = h_{k-1}^T dz_k``,
-    ``db_k = sum_b dz_k``, ``dh_{k-1} = dz_k W_k^T``. Checked against autograd in tests.
-    """
-    n = len(params) // 2
-    dz = grad_out.float()
-    if tanh_out:
-        y = cache.acts[n - 1]
-        dz = dz * (1 - y * y)
-    grads: list[torch.Tensor] = [dz] * (2 * n) if weight_grads else []
-    dx = None
-    for k in range(n - 1, -1, -1):
-        w = params[2 * k]
-        dz_w = dz.to(w.dtype)
-        if weight_grads:
-            grads[2 * k] = torch.bmm(cache.inputs[k].transpose(1, 2), dz_w).float()
-            grads[2 * k + 1] = dz.sum(dim=1, keepdim=True).float()
-        if k == 0 and not input_grad:
-            break
-        dh = torch.bmm(dz_w, w.transpose(1, 2))
-        if k == 0:
-            dx = dh.float()
-        else:
-            act = cache.acts[k - 1]
-            dz = torch.ops.aten.threshold_backward(dh.to(act.dtype), act, 0)
-    return (grads if weight_grads else None), dx
+            x = torch.relu_(x)  # x is fresh: in place saves an allocation
+    x = x.float()
+    return torch.tanh(x) if tanh_out else x
 
 
 class EnsembleMLP(nn.Module):
     """A stack of ``members`` ReLU MLPs with layer sizes ``sizes``.
 
-    The parameters never carry autograd graphs (``requires_grad=False``): updates use
-    :func:`mlp_backward` and :class:`mavtrack.learn.optim.FusedAdam`.
+    The parameters are created with ``requires_grad=False`` (target and meta nets are
+    never differentiated); :class:`mavtrack.learn.td3.TD3` turns it on for the nets it
+    trains.
     """
 
     def __init__(

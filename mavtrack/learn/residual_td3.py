@@ -38,8 +38,13 @@ import torch
 from mavtrack.evaluate import rollout
 from mavtrack.learn.buffers import ReplayBatch
 from mavtrack.learn.nets import EnsembleMLP
-from mavtrack.learn.optim import FusedAdam
-from mavtrack.learn.td3 import actor_gradients, critic_gradients, soft_update
+from mavtrack.learn.td3 import (
+    actor_gradients,
+    adam_step,
+    critic_gradients,
+    make_adam,
+    soft_update,
+)
 from mavtrack.pursuit import PursuitPolicy
 from mavtrack.residual import (
     FEATURE_SETS,
@@ -226,8 +231,10 @@ class ResidualTrainer:
         self.critic_t = EnsembleMLP(2, (self.obs_dim + 2, *h, 1))
         self.actor_t.load_state_dict(self.actor.state_dict())
         self.critic_t.load_state_dict(self.critic.state_dict())
-        self.actor_opt = FusedAdam(self.actor.flat_params(), c.actor_lr)
-        self.critic_opt = FusedAdam(self.critic.flat_params(), c.critic_lr)
+        for p in (*self.actor.flat_params(), *self.critic.flat_params()):
+            p.requires_grad_(True)
+        self.actor_opt = make_adam(self.actor.flat_params(), c.actor_lr)
+        self.critic_opt = make_adam(self.critic.flat_params(), c.critic_lr)
         self.noise_gen = torch.Generator().manual_seed(c.seed + 1)
         self.buffer = _Buffer(c.buffer_size, self.obs_dim, c.seed + 2)
         self.updates = 0
@@ -317,7 +324,7 @@ class ResidualTrainer:
             2,
             torch.float32,
         )
-        self.critic_opt.step(grads)
+        adam_step(self.critic_opt, grads)
         self.updates += 1
         if self.updates % c.policy_delay:
             return
@@ -325,7 +332,7 @@ class ResidualTrainer:
             a_grads, _ = actor_gradients(
                 self.actor.flat_params(), self.critic.flat_params(), batch.obs, torch.float32
             )
-            self.actor_opt.step(a_grads)
+            adam_step(self.actor_opt, a_grads)
             soft_update(self.actor_t.flat_params(), self.actor.flat_params(), c.tau)
         soft_update(self.critic_t.flat_params(), self.critic.flat_params(), c.tau)
 

@@ -19,22 +19,30 @@ import torch
 
 from mavtrack.learn.buffers import MultiTaskReplayBuffer, ReplayBatch
 from mavtrack.learn.config import TD3Config
-from mavtrack.learn.nets import (
-    ACT_DIM,
-    Actor,
-    Critic,
-    cast,
-    critic_input,
-    mlp_backward,
-    mlp_forward,
-    mlp_forward_cached,
-)
-from mavtrack.learn.optim import FusedAdam
+from mavtrack.learn.nets import ACT_DIM, Actor, Critic, cast, critic_input, mlp_forward
 
 
+@torch.no_grad()
 def soft_update(target: list[torch.Tensor], online: list[torch.Tensor], tau: float) -> None:
     """theta_hat <- tau theta + (1 - tau) theta_hat (Eq. 13), one foreach kernel."""
     torch._foreach_lerp_(target, online, tau)
+
+
+def make_adam(params: list[torch.Tensor], lr: float) -> torch.optim.Adam:
+    """``torch.optim.Adam(fused=True)`` over ``params`` (one fused kernel per step)."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
+
+def adam_step(opt: torch.optim.Optimizer, grads: list[torch.Tensor]) -> None:
+    """One optimiser step with the gradients ``grads`` of its (single group's) params."""
+    for p, g in zip(opt.param_groups[0]["params"], grads, strict=True):
+        p.grad = g
+    opt.step()
+
+
+def reset_adam(opt: torch.optim.Optimizer) -> None:
+    """Forget the moments and step counts (Adam starts afresh at its next step)."""
+    opt.state.clear()
 
 
 def target_policy_smoothing(
@@ -56,6 +64,51 @@ def td_target(
     return reward + gamma * (1.0 - terminated) * min_q_next_target
 
 
+def critic_loss(
+    actor_target_w: list[torch.Tensor],
+    critic_target_w: list[torch.Tensor],
+    critic_w: list[torch.Tensor],
+    batch: ReplayBatch,
+    eps: torch.Tensor | None,
+    gamma: float,
+    noise_clip: float,
+    n_critics: int,
+    dtype: torch.dtype,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Table 1 lines 14-15 for every agent: the critic loss (Eq. 12, summed over agents)
+    and the TD errors ``[n_critics, E, B]``. ``eps`` is the unclipped target-policy noise."""
+    s, a, r, s_next, terminated = batch
+    n_agents, n_batch = s.shape[0], s.shape[1]
+    # Line 14: a~ = pi_phi_hat(s') + clip(eps, -c, c); y = r + gamma min_i Q_hat_i(s', a~)
+    with torch.no_grad():
+        next_a = mlp_forward(s_next, cast(actor_target_w, dtype), tanh_out=True)
+        if eps is not None:
+            next_a = target_policy_smoothing(next_a, eps, noise_clip)
+        x_next = critic_input(s_next, next_a, n_critics)
+        q_next_target = mlp_forward(x_next, cast(critic_target_w, dtype))
+        y = td_target(r, terminated, q_next_target.view(n_critics, n_agents, n_batch), gamma)
+    # Line 15 / Eq. 12: L = 1/N sum_j sum_i (y_j - Q_theta_i(s_j, a_j))^2 for each agent.
+    q = mlp_forward(critic_input(s, a, n_critics), cast(critic_w, dtype))
+    td_error = q.view(n_critics, n_agents, n_batch) - y
+    return td_error.square().mean(dim=-1).sum(), td_error.detach()
+
+
+def actor_loss(
+    actor_w: list[torch.Tensor], critic_w: list[torch.Tensor], s: torch.Tensor, dtype: torch.dtype
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Table 1 lines 17-18 / Eq. 10 for every agent: -J = -1/N sum_j Q_theta_1(s_j,
+    pi_phi(s_j)) summed over agents, and Q_theta_1(s, pi(s)) ``[E, B]``.
+
+    The critic weights are detached: the gradient flows through Q_theta_1 to the action
+    only, and no critic weight gradients are formed.
+    """
+    n_agents = s.shape[0]
+    q1_w = cast([p[:n_agents].detach() for p in critic_w], dtype)  # Q_theta_1 of every agent
+    pi = mlp_forward(s, cast(actor_w, dtype), tanh_out=True)
+    q1_pi = mlp_forward(torch.cat([s, pi], dim=-1), q1_w).squeeze(-1)
+    return -q1_pi.mean(dim=-1).sum(), q1_pi.detach()
+
+
 def critic_gradients(
     actor_target_w: list[torch.Tensor],
     critic_target_w: list[torch.Tensor],
@@ -67,55 +120,30 @@ def critic_gradients(
     n_critics: int,
     dtype: torch.dtype,
 ) -> tuple[list[torch.Tensor], torch.Tensor]:
-    """Table 1 lines 14-15 for every agent: the gradient of the critic loss (Eq. 12) and
-    the TD errors ``[n_critics, E, B]``. ``eps`` is the unclipped target-policy noise."""
-    s, a, r, s_next, terminated = batch
-    n_agents, n_batch = s.shape[0], s.shape[1]
-    # Line 14: a~ = pi_phi_hat(s') + clip(eps, -c, c); y = r + gamma min_i Q_hat_i(s', a~)
-    next_a = mlp_forward(s_next, cast(actor_target_w, dtype), tanh_out=True)
-    if eps is not None:
-        next_a = target_policy_smoothing(next_a, eps, noise_clip)
-    x_next = critic_input(s_next, next_a, n_critics)
-    q_next_target = mlp_forward(x_next, cast(critic_target_w, dtype))
-    next_q_value = td_target(r, terminated, q_next_target.view(n_critics, n_agents, n_batch), gamma)
-    # Line 15 / Eq. 12: L = 1/N sum_j sum_i (y_j - Q_theta_i(s_j, a_j))^2 for each agent,
-    # so dL/dQ_theta_i = 2 (Q_theta_i - y) / N.
-    w = cast(critic_w, dtype)
-    q, cache = mlp_forward_cached(critic_input(s, a, n_critics), w)
-    td_error = q.view(n_critics, n_agents, n_batch) - next_q_value
-    grads, _ = mlp_backward(w, cache, (2.0 / n_batch) * td_error.view(-1, n_batch, 1))
-    assert grads is not None
-    return grads, td_error
+    """dL/dtheta of :func:`critic_loss` (autograd; ``critic_w`` must require grad) and
+    the TD errors."""
+    loss, td_error = critic_loss(
+        actor_target_w, critic_target_w, critic_w, batch, eps, gamma, noise_clip, n_critics, dtype
+    )
+    return list(torch.autograd.grad(loss, critic_w)), td_error
 
 
 def actor_gradients(
     actor_w: list[torch.Tensor], critic_w: list[torch.Tensor], s: torch.Tensor, dtype: torch.dtype
 ) -> tuple[list[torch.Tensor], torch.Tensor]:
-    """Table 1 lines 17-18 / Eq. 10 for every agent: the gradient of
-    -J = -1/N sum_j Q_theta_1(s_j, pi_phi(s_j)) in phi, and Q_theta_1(s, pi(s)) ``[E, B]``.
-
-    The gradient flows through Q_theta_1 to the action only: no critic weight gradients.
-    """
-    n_agents, n_batch = s.shape[0], s.shape[1]
-    w_actor = cast(actor_w, dtype)
-    q1_w = cast([p[:n_agents] for p in critic_w], dtype)  # Q_theta_1 of every agent
-    pi, actor_cache = mlp_forward_cached(s, w_actor, tanh_out=True)
-    q1_pi, q1_cache = mlp_forward_cached(torch.cat([s, pi], dim=-1), q1_w)
-    grad_q1 = torch.full_like(q1_pi, -1.0 / n_batch)  # d(-J)/dQ_theta_1
-    _, grad_sa = mlp_backward(q1_w, q1_cache, grad_q1, weight_grads=False, input_grad=True)
-    assert grad_sa is not None
-    grads, _ = mlp_backward(w_actor, actor_cache, grad_sa[..., -ACT_DIM:], tanh_out=True)
-    assert grads is not None
-    return grads, q1_pi.squeeze(-1)
+    """d(-J)/dphi of :func:`actor_loss` (autograd; ``actor_w`` must require grad) and
+    Q_theta_1(s, pi(s))."""
+    loss, q1_pi = actor_loss(actor_w, critic_w, s, dtype)
+    return list(torch.autograd.grad(loss, actor_w)), q1_pi
 
 
 class TD3:
     """``agents`` independent TD3 agents stacked as ensembles (one per task or seed).
 
-    Gradients are computed by the networks' hand-written backward passes
-    (:func:`mavtrack.learn.nets.mlp_backward`), not autograd: the update is a fixed
-    sequence of batched matmuls, the actor step never forms critic weight gradients, and
-    under ``bf16`` each weight is cast once per update.
+    Gradients come from autograd (the actor step detaches the critic weights, so it
+    forms no critic weight gradients) and ``torch.optim.Adam(fused=True)`` applies them;
+    under ``bf16`` each weight is cast once per update. A hand-written backward and Adam
+    kernel call were measured against this and removed (docs/performance.md).
 
     :param config: hyper-parameters.
     :param agents: number of stacked agents E.
@@ -134,25 +162,28 @@ class TD3:
         self.critic_target = Critic(agents, c.hidden, c.n_critics)
         self.actor_target.load_state_dict(self.actor.state_dict())
         self.critic_target.load_state_dict(self.critic.state_dict())
-        self.actor_opt = FusedAdam(self.actor.flat_params(), c.actor_lr)
-        self.critic_opt = FusedAdam(self.critic.flat_params(), c.critic_lr)
+        for p in (*self.actor.flat_params(), *self.critic.flat_params()):
+            p.requires_grad_(True)
+        self.actor_opt = make_adam(self.actor.flat_params(), c.actor_lr)
+        self.critic_opt = make_adam(self.critic.flat_params(), c.critic_lr)
         self.generator = torch.Generator().manual_seed(int(seed) + 1)
         self.n_updates = 0
         self.dtype = torch.bfloat16 if c.bf16 else torch.float32
         self._online = [*self.actor.flat_params(), *self.critic.flat_params()]
         self._target = [*self.actor_target.flat_params(), *self.critic_target.flat_params()]
         self.last_losses: dict[str, torch.Tensor] = {}
-        self._critic_gradients = critic_gradients
-        self._actor_gradients = actor_gradients
+        self._critic_loss = critic_loss
+        self._actor_loss = actor_loss
         if c.compile:
-            self._critic_gradients = torch.compile(critic_gradients, dynamic=False)
-            self._actor_gradients = torch.compile(actor_gradients, dynamic=False)
+            self._critic_loss = torch.compile(critic_loss, dynamic=False)
+            self._actor_loss = torch.compile(actor_loss, dynamic=False)
 
     # ---- Table 1 line 10: a ~ pi_phi(s) + eps, eps ~ N(0, sigma) --------------------------
     def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
         """Actions ``[E, 2]`` in [-1, 1] for one observation per agent ``[E, 6]``."""
         s = torch.as_tensor(np.asarray(obs, dtype=np.float32)).view(self.agents, 1, -1)
-        a = self.actor(s).view(self.agents, ACT_DIM)
+        with torch.no_grad():
+            a = self.actor(s).view(self.agents, ACT_DIM)
         if explore and self.config.exploration_noise > 0:
             eps = torch.randn(a.shape, generator=self.generator)
             a = (a + self.config.exploration_noise * eps).clamp_(-1.0, 1.0)
@@ -172,7 +203,7 @@ class TD3:
         if c.target_noise > 0:
             shape = (s.shape[0], s.shape[1], ACT_DIM)
             eps = torch.randn(shape, generator=self.generator) * c.target_noise
-        critic_grads, td_error = self._critic_gradients(
+        loss, td_error = self._critic_loss(
             self.actor_target.flat_params(),
             self.critic_target.flat_params(),
             self.critic.flat_params(),
@@ -183,7 +214,9 @@ class TD3:
             c.n_critics,
             self.dtype,
         )
-        self.critic_opt.step(critic_grads)
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_opt.step()
         self.n_updates += 1
         self.last_losses["critic_loss"] = td_error.square().mean(dim=-1).sum(dim=0)
         # Line 16: the actor and the targets every policy_delay critic updates.
@@ -191,10 +224,12 @@ class TD3:
             return
         # Lines 17-18: the deterministic policy gradient through Q_theta_1 (theta as just
         # updated in line 15).
-        actor_grads, q1_pi = self._actor_gradients(
+        loss, q1_pi = self._actor_loss(
             self.actor.flat_params(), self.critic.flat_params(), s, self.dtype
         )
-        self.actor_opt.step(actor_grads)
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_opt.step()
         self.last_losses["actor_loss"] = -q1_pi.mean(dim=-1)
         # Lines 19-20 / Eq. 13: soft update of all target nets.
         soft_update(self._target, self._online, c.tau)
@@ -230,11 +265,12 @@ class TD3:
         for name in ("actor", "critic", "actor_target", "critic_target"):
             check_shapes(getattr(self, name), state[name], name)
             getattr(self, name).load_state_dict(state[name])
-        self.actor_opt.load_state_dict(state["actor_opt"])
-        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.actor_opt.load_state_dict(adam_state(state["actor_opt"], self.actor_opt))
+        self.critic_opt.load_state_dict(adam_state(state["critic_opt"], self.critic_opt))
         self.generator.set_state(state["generator"])
         self.n_updates = int(state["n_updates"])
 
+    @torch.no_grad()
     def load_weights(self, actor: dict[str, torch.Tensor], critic: dict[str, torch.Tensor]) -> None:
         """Start every agent from one agent's weights (fine-tuning, ``--init``).
 
@@ -271,3 +307,28 @@ def check_shapes(net: torch.nn.Module, state: dict[str, torch.Tensor], what: str
             raise ValueError(
                 f"{what}.{k}: checkpoint shape {tuple(state[k].shape)} != {tuple(v.shape)}"
             )
+
+
+def adam_state(state: dict[str, Any], opt: torch.optim.Optimizer) -> dict[str, Any]:
+    """``state`` as ``opt.load_state_dict`` takes it, checked against ``opt``'s params.
+
+    Checkpoints written before the library optimiser hold ``exp_avgs``, ``exp_avg_sqs``
+    and ``steps`` lists (the same Adam moments); they are converted.
+    """
+    params = opt.param_groups[0]["params"]
+    if "exp_avgs" in state:  # the earlier hand-written optimiser's layout
+        own = opt.state_dict()
+        per = zip(state["exp_avgs"], state["exp_avg_sqs"], state["steps"], strict=True)
+        state = {
+            "state": {
+                i: {"step": st.clone(), "exp_avg": m.clone(), "exp_avg_sq": v.clone()}
+                for i, (m, v, st) in enumerate(per)
+                if float(st) > 0
+            },
+            "param_groups": own["param_groups"],
+        }
+    for i, moments in state.get("state", {}).items():
+        p = params[int(i)] if int(i) < len(params) else None
+        if p is None or moments["exp_avg"].shape != p.shape:
+            raise ValueError("optimiser state does not match the networks' shapes")
+    return state
