@@ -46,6 +46,7 @@ Sections (``--sections``; default ``e2e,update``):
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import os
 import statistics
@@ -127,7 +128,10 @@ def e2e_rows(
 
     def sb3_rows(steps: int, starts: int) -> list[tuple[str, list[str]]]:
         return [
-            (f"SB3 TD3 learn({steps}), {th} thread(s)", [*sb3, str(steps), str(starts), th])
+            (
+                f"SB3 TD3 learn({steps}), learning_starts {starts}, {th} thread(s)",
+                [*sb3, str(steps), str(starts), th],
+            )
             for th in sb3_threads
         ]
 
@@ -200,7 +204,9 @@ def run_e2e(
                 for line in text.splitlines():
                     if line.startswith("mavtrack train:"):
                         choice = line.split("; ", 1)[1]
+                rates = loop_rates(Path(out) / "metrics.csv")
                 run = {
+                    "loop_updates_per_s": rates,
                     "block": blk,
                     "name": name,
                     "wall_s": dt,
@@ -216,10 +222,19 @@ def run_e2e(
                         f.write(json.dumps(run) + "\n")
                 print(
                     f"  round {k + 1}: {name:55s} {dt:6.1f} s, CPU {run['cpu_s']:6.1f} s, "
-                    f"steal {run['steal']:.0%} {choice}",
+                    f"steal {run['steal']:.0%} {choice} {rates}",
                     flush=True,
                 )
     e2e_report(read_log(log_path) if log_path else runs)
+
+
+def loop_rates(metrics: Path) -> list[float]:
+    """Per-episode ``loop_updates_per_s`` of a ``mavtrack train`` run (first member)."""
+    if not metrics.exists():
+        return []
+    with metrics.open() as f:
+        rows = [r for r in csv.DictReader(f) if r["member"] == "0"]
+    return [round(float(r["loop_updates_per_s"]), 1) for r in rows]
 
 
 def read_log(path: str) -> list[dict[str, object]]:
@@ -237,10 +252,11 @@ def e2e_report(runs: list[dict[str, object]]) -> None:
     print("| run (whole process) | n | wall s, median | x SB3 | CPU s, median | x SB3 | steal |")
     print("|---|---|---|---|---|---|---|")
     for blk in dict.fromkeys(str(r["block"]) for r in runs):
-        names = list(dict.fromkeys(str(r["name"]) for r in runs if r["block"] == blk))
-        wall = {n: [float(r["wall_s"]) for r in runs if r["name"] == n] for n in names}  # type: ignore[arg-type]
-        cpu = {n: [float(r["cpu_s"]) for r in runs if r["name"] == n] for n in names}  # type: ignore[arg-type]
-        steal = {n: [float(r["steal"]) for r in runs if r["name"] == n] for n in names}  # type: ignore[arg-type]
+        mine = [r for r in runs if r["block"] == blk]
+        names = list(dict.fromkeys(str(r["name"]) for r in mine))
+        wall = {n: [float(r["wall_s"]) for r in mine if r["name"] == n] for n in names}  # type: ignore[arg-type]
+        cpu = {n: [float(r["cpu_s"]) for r in mine if r["name"] == n] for n in names}  # type: ignore[arg-type]
+        steal = {n: [float(r["steal"]) for r in mine if r["name"] == n] for n in names}  # type: ignore[arg-type]
         sb3 = [n for n in names if n.startswith("SB3")]
         sb3_wall = min(statistics.median(wall[n]) for n in sb3) if sb3 else float("nan")
         sb3_cpu = min(statistics.median(cpu[n]) for n in sb3) if sb3 else float("nan")
