@@ -469,3 +469,22 @@ def test_save_validates_before_writing(tmp_path: Path) -> None:
         save_npz_policy(tmp_path / "p.npz", layers, scales, info)
     assert load_npz_policy(path).meta["hidden"] == [8]  # the old file is intact
     assert sorted(os.listdir(tmp_path)) == ["p.npz"]
+
+
+def test_the_shipped_meta_policy_reproduces_its_stored_evaluation(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """policies/meta-td3.npz (docs/results.md) loads by its short name, carries its
+    provenance, and scores what its metadata says on the held-out seeds it names."""
+    from mavtrack.evaluate import evaluate
+
+    monkeypatch.delenv(POLICIES_ENV, raising=False)
+    pol = load_policy("meta")
+    assert isinstance(pol, NumpyActorPolicy)
+    meta = pol.meta
+    assert meta["algo"] == "meta-td3" and meta["tasks"] == [f"train-{i}" for i in range(1, 6)]
+    assert meta["episodes"] == 30 and re.fullmatch(r"[0-9a-f]{40}", meta["commit"])
+    stored = meta["metrics"]["task1"]
+    assert stored["seed"] >= 1_000_000_000  # evaluation seeds, never training ones
+    res = evaluate(pol, "task1", episodes=stored["episodes"], seed=stored["seed"])
+    assert res.summary["mean_return"] == pytest.approx(stored["mean_return"], abs=1e-3)
