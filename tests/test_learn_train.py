@@ -266,7 +266,11 @@ def test_cli_flags_are_generated_from_the_configs(
     argv += ["--band-mode", "eq8", "--threads", "1"]
     assert main(argv) == 0
     printed = capsys.readouterr().out
-    assert "bf16 off; 1 torch thread(s) (--threads)" in printed
+    assert "bf16 off; 1 torch thread(s) (--threads); subnormals flushed to zero" in printed
+    # ... and they are: a subnormal input reads as 0 (DAZ), a product that would be
+    # subnormal comes out 0 (FTZ).
+    assert (torch.tensor([1e-39]) * 1.0).item() == 0.0
+    assert (torch.tensor([1e-30]) * torch.tensor([1e-10])).item() == 0.0
     saved = torch.load(out / "checkpoint.pt", weights_only=True)
     agent = saved["agent_config"]
     assert (agent["hidden"], agent["batch_size"], agent["learning_starts"]) == ((16, 16), 8, 5)

@@ -111,6 +111,11 @@ class Trainer:
     """
 
     def __init__(self, config: TrainConfig, resume: bool = False) -> None:
+        # Subnormal floats flushed to zero (FTZ/DAZ), before torch starts its threads so
+        # they inherit it: as the critic's loss falls, gradient products underflow into
+        # subnormals, which x86 handles in microcode, and the whole loop ran ~30 % slower
+        # from the third episode on (docs/performance.md). Values below 1.2e-38 become 0.
+        self.flush_denormal = torch.set_flush_denormal(True)
         self.config = c = config
         self.out = Path(c.out)
         self.ckpt_path = self.out / CHECKPOINT_NAME
@@ -156,7 +161,8 @@ class Trainer:
         if "bf16" not in c.agent:
             bf16_text += f" ({why})"
         how = "--threads" if c.threads else f"{self.free_cores:.1f} of {usable_cores()} cores free"
-        return f"{bf16_text}; {self.threads} torch thread(s) ({how})"
+        ftz = "; subnormals flushed to zero" if self.flush_denormal else ""
+        return f"{bf16_text}; {self.threads} torch thread(s) ({how}){ftz}"
 
     def _init_from(self, path: str) -> None:
         """Fine-tuning: TD3/DDPG nets start from a checkpoint's (meta-)policy."""
