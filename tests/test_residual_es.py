@@ -84,3 +84,14 @@ def test_resume_continues_exactly_where_the_run_stopped(tmp_path: Path):
     np.testing.assert_array_equal(resumed.theta, straight.theta)
     with pytest.raises(ValueError, match="does not exist"):
         ESTrainer(_config(tmp_path / "c", init), resume=True)
+
+
+def test_a_folder_in_use_is_refused(tmp_path: Path):
+    import fcntl
+
+    cfg = _config(tmp_path, _braking_policy(tmp_path / "b.npz"), generations=1)
+    (tmp_path / "run").mkdir()
+    with (tmp_path / "run" / "lock").open("w") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        with pytest.raises(ValueError, match="in use"):
+            ESTrainer(cfg).run()

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import fcntl
 import itertools
 import json
 import os
@@ -331,6 +332,11 @@ class ESTrainer:
         ``gen-NNNN.npz`` at every validation and ``state.npz`` (for resume)."""
         c = self.config
         self.out.mkdir(parents=True, exist_ok=True)
+        lock = (self.out / "lock").open("w")
+        try:  # one run per folder: a second one (say, a --resume too early) is refused
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise ValueError(f"{self.out} is in use by another run") from None
         path = self.out / "metrics.csv"
         cols = ["generation", "centre_return", "best_candidate", "spread", "val_gain"]
         cols += ["val_gain_mean", "episodes", "generation_s", "wall_s"]
