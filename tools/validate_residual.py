@@ -1,0 +1,85 @@
+"""Pick a residual policy on training tasks: gains over pursuit on validation episodes.
+
+    python tools/validate_residual.py runs/es-C/gen-05*.npz --episodes 20 [--json]
+
+Each policy and pursuit run the same episodes of the training tasks a residual run
+validates on (train-1…5 and five wide draws of the §4.2 law, ``mavtrack.learn.
+residual_td3``), with seeds of the training range that no run draws (990,500,000 +
+1000 k + i: task k, episode i; the trainers' own validation uses 990,000,000 + …). The
+table gives each policy's mean gain per task, the worst task's, and marks the policy with
+the best worst-task gain. Test tasks are not touched: this is for choosing, they are for
+reporting.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+from mavtrack.evaluate import rollout
+from mavtrack.learn.residual_td3 import VALIDATION_SEED, wide_pool
+from mavtrack.policy import load_policy
+from sim.tasks import TRAIN_TASKS, resolve_task
+
+SELECT_SEED = VALIDATION_SEED + 500_000
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("policy", nargs="+", help="residual .npz files (or any policy spec)")
+    ap.add_argument("--episodes", type=int, default=20, help="per task (default: 20)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    tasks = [resolve_task(t) for t in TRAIN_TASKS] + wide_pool(5, 4)[0]
+    names = [t.name for t in tasks]
+    seeds = [[SELECT_SEED + 1000 * k + i for i in range(args.episodes)] for k in range(len(tasks))]
+    base = [
+        rollout(load_policy("pursuit"), t, s).rewards.sum(axis=0)
+        for t, s in zip(tasks, seeds, strict=True)
+    ]
+    rows = []
+    for spec in args.policy:
+        pol = load_policy(spec)
+        gains = [
+            float(np.mean(rollout(pol, t, s).rewards.sum(axis=0) - b))
+            for t, s, b in zip(tasks, seeds, base, strict=True)
+        ]
+        rows.append(
+            {
+                "policy": spec,
+                "gains": dict(zip(names, gains, strict=True)),
+                "worst": min(gains),
+                "mean": float(np.mean(gains)),
+            }
+        )
+    best = max(rows, key=lambda r: r["worst"])
+    if args.json:
+        print(
+            json.dumps({"episodes": args.episodes, "rows": rows, "best": best["policy"]}, indent=1)
+        )
+        return 0
+    tab = Table(
+        "policy",
+        *names,
+        "worst",
+        "mean",
+        title=f"gain over pursuit, {args.episodes} episodes per task",
+    )
+    for r in rows:
+        mark = " *" if r is best else ""
+        tab.add_row(
+            r["policy"] + mark,
+            *(f"{g:+.1f}" for g in r["gains"].values()),
+            f"{r['worst']:+.1f}",
+            f"{r['mean']:+.1f}",
+        )
+    Console(width=max(160, Console().width)).print(tab)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
