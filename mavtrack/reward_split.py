@@ -11,6 +11,13 @@ splits exactly into four non-negative parts:
 - ``psi``: -sum r_psi, the |psi_t - psi_{t-1}| term of Eq. 7 over the whole episode;
 - ``distance``: -sum r_d, the distance term of Eq. 6 over the whole episode.
 
+Beside them, ``psi_target`` (not a part of the sum): the share of ``psi`` that the
+target's own step would cause with the UAV held where it was, epsilon sum_t
+|bearing(uav_t, target_{t+1}) - bearing(uav_t, target_t)|. A policy that does not know
+the target's next step cannot steer it away; it can only make it smaller by standing
+farther off (the swing of the line of sight goes as 1 / d). ``psi - psi_target`` is
+roughly what the UAV's own turning and moving add.
+
 The terms are recomputed from the rollout's states with :func:`sim.tracking.reward_terms`,
 the code the env uses, and checked against the rollout's rewards.
 """
@@ -20,14 +27,16 @@ from __future__ import annotations
 import numpy as np
 
 from mavtrack.evaluate import Rollout
-from sim.tracking import RewardParams, distance, los_angle, reward_terms
+from sim.dynamics import wrap_angle
+from sim.tracking import RewardParams, bearing, distance, los_angle, reward_terms
 
 SPLIT_KEYS: tuple[str, ...] = ("approach", "outside_d", "psi", "distance")
 
 
 def loss_split(ro: Rollout, params: RewardParams | None = None) -> dict[str, np.ndarray]:
     """Per-episode arrays ``(N,)``: the four parts of ``r T - return`` (module docstring),
-    plus ``return``, ``max_return`` (r T) and ``capture_step`` (1-based, T + 1 if never)."""
+    plus ``psi_target`` (module docstring), ``return``, ``max_return`` (r T) and
+    ``capture_step`` (1-based, T + 1 if never)."""
     rp = params or RewardParams()
     d = distance(ro.uav[1:], ro.target[1:])  # (T, N), after each step
     psi = los_angle(ro.uav, ro.target)  # (T + 1, N); psi[0] is the reset's
@@ -40,11 +49,13 @@ def loss_split(ro: Rollout, params: RewardParams | None = None) -> dict[str, np.
     first = np.where(inside.any(axis=0), inside.argmax(axis=0), steps)  # 0-based
     before = np.arange(steps)[:, None] < first[None, :]
     short = rp.r_capture - r_e
+    swing = wrap_angle(bearing(ro.uav[:-1], ro.target[1:]) - bearing(ro.uav[:-1], ro.target[:-1]))
     return {
         "approach": np.where(before, short, 0.0).sum(axis=0),
         "outside_d": np.where(before, 0.0, short).sum(axis=0),
         "psi": -r_psi.sum(axis=0),
         "distance": -r_d.sum(axis=0),
+        "psi_target": rp.epsilon * np.abs(swing).sum(axis=0),
         "return": total.sum(axis=0),
         "max_return": np.full(d.shape[1], rp.r_capture * steps),
         "capture_step": first + 1,

@@ -20,6 +20,8 @@ def test_loss_split_adds_up_to_the_gap_from_the_best_return():
     assert all((s[k] >= 0).all() for k in SPLIT_KEYS)
     assert (s["approach"] > 200).all()  # task1 starts 1.5 km away
     assert (s["capture_step"] < 100).all()
+    # Pursuit's |dpsi| term is almost all the target's own step (measured: 32.0 of 33.6).
+    assert (s["psi_target"] > 0.85 * s["psi"]).all() and (s["psi_target"] < s["psi"]).all()
 
 
 def test_ceiling_beats_pursuit_stays_below_the_bound_and_replays_exactly():

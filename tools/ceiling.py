@@ -95,11 +95,16 @@ def markdown(results: list[dict], policies: list[str]) -> str:
         t = r["task"]
         cells.append("–" if paper is None else f"{PAPER_META_TD3[t]:.1f} ({paper:.3f})")
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "| task | policy | " + " | ".join(SPLIT_KEYS) + " | return | capture step |"]
-    lines.append("|" + "---|" * (len(SPLIT_KEYS) + 4))
+    lines += [
+        "",
+        "| task | policy | "
+        + " | ".join(SPLIT_KEYS)
+        + " | psi from the target's step | return | capture step |",
+    ]
+    lines.append("|" + "---|" * (len(SPLIT_KEYS) + 5))
     for r in results:
         for who, s in r["loss_split"].items():
-            vals = " | ".join(f"{s[k]:.1f}" for k in SPLIT_KEYS)
+            vals = " | ".join(f"{s[k]:.1f}" for k in (*SPLIT_KEYS, "psi_target"))
             lines.append(
                 f"| {r['task']} | {who} | {vals} | {s['return']:.1f} | {s['capture_step']:.1f} |"
             )
@@ -158,14 +163,20 @@ def main(argv: list[str] | None = None) -> int:
         tab.add_row(*cells)
     con.print(tab)
     split = Table(
-        "task", "policy", *SPLIT_KEYS, "return", "capture step", title="points lost: 3 T - return"
+        "task",
+        "policy",
+        *SPLIT_KEYS,
+        "psi: target's step",
+        "return",
+        "capture step",
+        title="points lost: 3 T - return",
     )
     for r in results:
         for who, s in r["loss_split"].items():
             split.add_row(
                 r["task"],
                 who,
-                *(f"{s[k]:.1f}" for k in SPLIT_KEYS),
+                *(f"{s[k]:.1f}" for k in (*SPLIT_KEYS, "psi_target")),
                 f"{s['return']:.1f}",
                 f"{s['capture_step']:.1f}",
             )
