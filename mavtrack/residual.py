@@ -165,14 +165,14 @@ class ResidualPolicy:
 
     def save(self, path: str | Path, meta: dict[str, Any] | None = None) -> Path:
         """Write an ``.npz`` with the weights and a JSON metadata string."""
-        info = {
+        info = {  # the policy's own form last: a loaded file's metadata cannot override it
+            **self.meta,
+            **(meta or {}),
             "format": FORMAT,
             "version": VERSION,
             "scale": self.scale.tolist(),
             "feature_set": self.feature_set,
             "gate_m": None if self.gate_m is None else list(self.gate_m),
-            **self.meta,
-            **(meta or {}),
         }
         arrays = {f"w{i}": w for i, w in enumerate(self.weights)}
         path = Path(path)

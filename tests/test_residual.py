@@ -55,6 +55,8 @@ def test_save_load_and_load_policy(tmp_path: Path):
     back = load_policy(str(path))
     assert isinstance(back, ResidualPolicy) and back.feature_set == "eq4"
     assert back.meta["note"] == "x"
+    back.scale = np.array([0.1, 0.2], dtype=np.float32)  # the loaded meta must not win
+    assert load_residual(back.save(tmp_path / "q.npz")).scale.tolist() == pytest.approx([0.1, 0.2])
     bad = tmp_path / "bad.npz"
     np.savez(bad, meta=np.array(json.dumps({"format": "mavtrack-residual-policy", "version": 99})))
     with pytest.raises(ValueError, match="newer"):
