@@ -58,19 +58,19 @@ def small_npz(path) -> str:
     return str(path)
 
 
-@pytest.mark.parametrize("policy", ["pursuit", "npz", "residual-pursuit"])
+@pytest.mark.parametrize("policy", ["pursuit", "npz", "residual-auto"])
 def test_a_flight_loads_no_simulator_torch_or_rerun(policy, tmp_path):
     """Pursuit (the default on task1), a small actor ``.npz``, and the shipped learned
-    residual ``.npz`` (the default on evasive: policies/defaults.toml)."""
+    residual ``.npz`` (``--policy auto`` on evasive: policies/defaults.toml)."""
     args = {"pursuit": [], "npz": ["--policy", small_npz(tmp_path / "small.npz")],
-            "residual-pursuit": ["--task", "evasive"]}[policy]  # fmt: skip
+            "residual-auto": ["--task", "evasive"]}[policy]  # fmt: skip
     out = subprocess.run(
         [sys.executable, "-c", SCRIPT, *args], capture_output=True, text=True, timeout=80
     )
     assert out.returncode == 0, out.stderr
     flight = json.loads(out.stdout)
     assert flight["flights"][0]["reason"] == "completed 5 steps"
-    assert ("residual" in flight["policy"]) == (policy == "residual-pursuit")
+    assert ("residual" in flight["policy"]) == (policy == "residual-auto")
     report = json.loads(out.stderr.strip().splitlines()[-1])
     assert report["code"] == 0
     loaded = report["loaded"]
@@ -81,6 +81,6 @@ def test_a_flight_loads_no_simulator_torch_or_rerun(policy, tmp_path):
     scales = flight["observation_scales"]
     assert scales["position_m"] == (3000.0 if policy == "npz" else 2500.0)
     if policy != "pursuit":  # the file was really read
-        assert {"npz": "mavtrack.npz_policy", "residual-pursuit": "mavtrack.residual"}[
+        assert {"npz": "mavtrack.npz_policy", "residual-auto": "mavtrack.residual"}[
             policy
         ] in loaded

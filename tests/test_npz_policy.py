@@ -410,6 +410,7 @@ def test_auto_picks_per_task_from_defaults_toml(
     monkeypatch.delenv(POLICIES_ENV, raising=False)
     # The shipped table: the learned residual only where it beats pursuit.
     assert default_policy("evasive") == "residual-pursuit"
+    assert default_policy("task2") == "residual-es"
     assert default_policy("task1") == default_policy(None) == "pursuit"
     folder = tmp_path / "policies"
     monkeypatch.setenv(POLICIES_ENV, str(folder))

@@ -99,16 +99,27 @@ def test_trainer_runs_starts_at_pursuit_and_writes_policies(tmp_path: Path):
     assert (tmp_path / "run" / "metrics.csv").read_text().count("\n") == 3
 
 
-SHIPPED = Path(__file__).resolve().parent.parent / "policies" / "residual-pursuit.npz"
+POLICIES = Path(__file__).resolve().parent.parent / "policies"
 
 
-@pytest.mark.parametrize(("task", "margin"), [("evasive", 200.0), ("circle", 0.0)])
-def test_shipped_policy_still_clears_pursuit_on_held_out_seeds(task, margin):
-    """Regression guard (not timed): where the shipped residual beats pursuit
-    (policies/residual-pursuit.md), it still does, on evaluation seeds training never drew."""
+@pytest.mark.parametrize(
+    ("name", "task", "margin"),
+    [
+        ("residual-es", "evasive", 200.0),
+        ("residual-es", "task2", 1.0),
+        ("residual-es", "weave", 3.0),
+        ("residual-es", "circle", 2.0),
+        ("residual-es", "cv", 0.1),
+        ("residual-pursuit", "evasive", 200.0),
+        ("residual-pursuit", "circle", 0.0),
+    ],
+)
+def test_shipped_policy_still_clears_pursuit_on_held_out_seeds(name, task, margin):
+    """Regression guard (not timed): where a shipped residual beats pursuit
+    (policies/NAME.md), it still does, on evaluation seeds training never drew."""
     seeds = [1_000_000_000 + i for i in range(3)]
     t = resolve_task(task)
-    mine = rollout(load_policy(str(SHIPPED)), t, seeds).rewards.sum(axis=0)
+    mine = rollout(load_policy(str(POLICIES / f"{name}.npz")), t, seeds).rewards.sum(axis=0)
     base = rollout(PursuitPolicy(), t, seeds).rewards.sum(axis=0)
     assert (mine >= base).all()
     assert mine.mean() >= base.mean() + margin
