@@ -20,6 +20,11 @@ Feature sets (:data:`FEATURE_SETS`):
   this estimate uses d, psi, phi and v only, so unlike pursuit's (which rebuilds the
   target from x, y) it stays right outside the +-2500 m box; the near scale resolves the
   100 m capture radius that d / 6000 squeezes into 0.03 units.
+- ``history`` (beyond Eq. 4): ``rich`` and two slow statistics of the recent past from
+  :class:`TargetVelocity`: an exponential average of how far each new target-velocity
+  sample lands from the estimate (/ 15 m/s), and of |psi_t - psi_{t-1}| (/ 0.3 rad),
+  both with weight 0.1 on the newest step (16 features). They tell a target that
+  re-draws its heading every step (the §4.2 law) from one that holds a course.
 
 Inference is numpy only (no torch), so the policy loads anywhere ``mavtrack`` does.
 """
@@ -33,9 +38,10 @@ from typing import Any
 import numpy as np
 
 from mavtrack.pursuit import PursuitPolicy
+from sim.dynamics import wrap_angle
 from sim.tracking import ObservationScales, unnormalise_observation
 
-FEATURE_SETS: dict[str, int] = {"eq4": 6, "rich": 14}
+FEATURE_SETS: dict[str, int] = {"eq4": 6, "rich": 14, "history": 16}
 """Feature set name -> number of features."""
 FORMAT = "mavtrack-residual-policy"
 VERSION = 1
@@ -47,15 +53,23 @@ class TargetVelocity:
     v_t (sin phi_t, cos phi_t) dt (Eq. 1), so the target's step is their sum. Smoothed by
     an exponential average with weight ``smoothing`` on the newest sample."""
 
+    HISTORY_SMOOTHING = 0.1
+    """Weight of the newest step in :attr:`history` (the ``history`` features)."""
+
     def __init__(self, smoothing: float = 0.67, scales: ObservationScales | None = None) -> None:
         self.smoothing = smoothing
         self.scales = scales or ObservationScales()
         self._rel: np.ndarray | None = None
+        self._psi: np.ndarray | None = None
         self.value = np.zeros((1, 2))
+        self.history = np.zeros((1, 2))
+        """(N, 2): averages of the velocity innovation / 15 m/s and of |dpsi| / 0.3 rad."""
 
     def reset(self, num_envs: int = 1) -> None:
         self._rel = None
+        self._psi = None
         self.value = np.zeros((num_envs, 2))
+        self.history = np.zeros((num_envs, 2))
 
     def update(self, obs: np.ndarray) -> np.ndarray:
         """Take the observations ``(N, 6)`` of this step; returns the estimate ``(N, 2)``."""
@@ -66,19 +80,37 @@ class TargetVelocity:
         dt = self.scales.limits.dt
         if self._rel is None or self._rel.shape != rel.shape:
             self.value = np.zeros_like(rel)
+            self.history = np.zeros_like(rel)
         else:
             sample = (rel - self._rel) / dt + own
+            innovation = np.hypot(*(sample - self.value).T) / 15.0
+            swing = np.abs(wrap_angle(s["psi"] - self._psi)) / 0.3
+            h = self.HISTORY_SMOOTHING
+            self.history = (1.0 - h) * self.history + h * np.stack([innovation, swing], axis=-1)
             self.value = (1.0 - self.smoothing) * self.value + self.smoothing * sample
         self._rel = rel
+        self._psi = s["psi"]
         return self.value
 
 
-def features(obs: np.ndarray, base: np.ndarray, vel: np.ndarray, kind: str) -> np.ndarray:
+def features(
+    obs: np.ndarray,
+    base: np.ndarray,
+    vel: np.ndarray,
+    kind: str,
+    history: np.ndarray | None = None,
+) -> np.ndarray:
     """Features ``(N, F)`` float32 of observations ``(N, 6)``, pursuit's actions ``base``
-    and the :class:`TargetVelocity` estimate ``vel`` of this step."""
+    and the :class:`TargetVelocity` estimate ``vel`` (and, for ``history``, its
+    :attr:`~TargetVelocity.history`) of this step."""
     obs = np.atleast_2d(np.asarray(obs, dtype=np.float32))
     if kind == "eq4":
         return obs
+    if kind == "history":
+        if history is None:
+            raise ValueError("the history feature set needs TargetVelocity.history")
+        rich = features(obs, base, vel, "rich")
+        return np.concatenate([rich, np.clip(history, 0.0, 2.0)], axis=-1).astype(np.float32)
     if kind != "rich":
         raise ValueError(f"unknown feature set {kind!r}; known: {', '.join(FEATURE_SETS)}")
     s = unnormalise_observation(obs)
@@ -159,7 +191,8 @@ class ResidualPolicy:
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         base = self.pursuit.act(obs)
-        f = features(obs, base, self.velocity.update(obs), self.feature_set)
+        v = self.velocity.update(obs)
+        f = features(obs, base, v, self.feature_set, self.velocity.history)
         u = mlp(f, self.weights)
         return compose(base, u, self.scale, gate(obs, self.gate_m))
 

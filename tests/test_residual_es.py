@@ -95,3 +95,34 @@ def test_a_folder_in_use_is_refused(tmp_path: Path):
         fcntl.flock(held, fcntl.LOCK_EX)
         with pytest.raises(ValueError, match="in use"):
             ESTrainer(cfg).run()
+
+
+def test_widening_to_history_features_keeps_the_policy_and_the_features_tell_targets_apart(
+    tmp_path: Path,
+):
+    init = _braking_policy(tmp_path / "b.npz")
+    rich = ESTrainer(_config(tmp_path / "r", init))
+    wide = ESTrainer(_config(tmp_path / "h", init, widen_to="history"))
+    assert wide.config.feature_set == "history" and wide.dim == rich.dim + 2 * 16
+    tasks, seeds = [resolve_task("train-3"), resolve_task("cv")], [5, 6]
+    np.testing.assert_array_equal(
+        wide.scores(wide.theta[None], tasks, seeds), rich.scores(rich.theta[None], tasks, seeds)
+    )
+    # The history statistics: large for a target that re-draws its heading every step.
+    from mavtrack.pursuit import PursuitPolicy
+    from mavtrack.residual import TargetVelocity
+    from mavtrack.vector_env import TrackingVectorEnv
+
+    env = TrackingVectorEnv(tasks=tasks, max_steps=100)
+    obs, _ = env.reset(seed=seeds)
+    pursuit, vel = PursuitPolicy(), TargetVelocity()
+    pursuit.reset(2)
+    vel.reset(2)
+    for _ in range(100):
+        vel.update(obs)
+        obs, *_ = env.step(pursuit.act(obs))
+    random_target, straight = vel.history
+    assert random_target[0] > 5 * straight[0] and np.isfinite(vel.history).all()
+    again = wide.policy().save(tmp_path / "wide.npz")
+    with pytest.raises(ValueError, match="only rich"):
+        ESTrainer(_config(tmp_path / "x", again, widen_to="history"))

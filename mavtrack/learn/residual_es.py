@@ -87,6 +87,9 @@ class ESConfig:
     init: str | None = None
     """A residual ``.npz`` to start from; its scale, features, gate and sizes replace
     these. Without it the last layer starts at zero (the first policy is pursuit)."""
+    widen_to: str | None = None
+    """With ``init`` on ``rich`` features: go on with ``history`` (``rich`` plus two),
+    the new inputs' weights zero, so the first policy is the file's exactly."""
     eval_every: int = 5
     val_episodes: int = 3
     pool_size: int = 128
@@ -182,7 +185,18 @@ class ESTrainer:
         self.shapes = _shapes(c.feature_set, c.hidden)
         self.dim = sum(int(np.prod(s)) for s in self.shapes)
         if src is not None:
-            self.theta = np.concatenate([w.ravel() for w in src.weights]).astype(np.float64)
+            weights = [np.asarray(w, dtype=np.float64) for w in src.weights]
+            if c.widen_to is not None:
+                if (src.feature_set, c.widen_to) != ("rich", "history"):
+                    raise ValueError(
+                        f"widen_to: only rich -> history, not {src.feature_set} -> {c.widen_to}"
+                    )
+                extra = FEATURE_SETS["history"] - FEATURE_SETS["rich"]
+                weights[0] = np.vstack([weights[0], np.zeros((extra, weights[0].shape[1]))])
+                c.feature_set = "history"
+                self.shapes = _shapes(c.feature_set, c.hidden)
+                self.dim = sum(int(np.prod(s)) for s in self.shapes)
+            self.theta = np.concatenate([w.ravel() for w in weights])
         else:  # He-uniform hidden layers, zero last layer: pi = 0, the policy is pursuit
             rng = np.random.default_rng(c.seed)
             parts = []
@@ -283,7 +297,7 @@ class ESTrainer:
         ret = np.zeros(n_c * n_e)
         for _ in range(c.max_steps):
             base = pursuit.act(obs)
-            f = features(obs, base, vel.update(obs), c.feature_set)
+            f = features(obs, base, vel.update(obs), c.feature_set, vel.history)
             u = batched_mlp(f.reshape(n_c, n_e, -1).astype(np.float64), weights)
             a = compose(base, u.reshape(n_c * n_e, 2), scale, gate(obs, c.gate_m))
             obs, r, _, _, _ = env.step(a)

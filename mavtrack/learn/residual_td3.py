@@ -346,14 +346,14 @@ class ResidualTrainer:
         pursuit.reset(c.envs)
         vel.reset(c.envs)
         base = pursuit.act(obs)
-        f = features(obs, base, vel.update(obs), c.feature_set)
+        f = features(obs, base, vel.update(obs), c.feature_set, vel.history)
         ret = np.zeros(c.envs)
         for _ in range(c.max_steps):
             u = self._actor_u(f, explore=True)
             a = compose(base, u, np.asarray(c.scale), gate(obs, c.gate_m))
             obs, r, _, _, _ = env.step(a)
             base = pursuit.act(obs)
-            f2 = features(obs, base, vel.update(obs), c.feature_set)
+            f2 = features(obs, base, vel.update(obs), c.feature_set, vel.history)
             self.buffer.add(f, u, r, f2)
             self.transitions += c.envs
             ret += r
