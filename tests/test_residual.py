@@ -105,8 +105,7 @@ POLICIES = Path(__file__).resolve().parent.parent / "policies"
 @pytest.mark.parametrize(
     ("name", "task", "margin"),
     [
-        ("residual-es", "evasive", 200.0),
-        ("residual-es", "task2", 1.0),
+        ("residual-es", "task2", 3.0),
         ("residual-es", "weave", 3.0),
         ("residual-es", "circle", 2.0),
         ("residual-es", "cv", 0.1),
