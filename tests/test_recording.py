@@ -99,7 +99,8 @@ def test_eval_recording_every_view_shows_data(tmp_path):
 
 def test_eval_recording_metrics_read_back(tmp_path, capsys):
     path = tmp_path / "eval.rrd"
-    args = ["eval", "--task", "task2", "--episodes", "2", "--seed", "3", "--allow-training-seeds"]
+    args = ["eval", "--task", "task2", "--policy", "pursuit", "--episodes", "2", "--seed", "3"]
+    args += ["--allow-training-seeds"]
     args += ["--json"]
     assert main([*args, "--record", str(path)]) == 0
     capsys.readouterr()
