@@ -58,6 +58,9 @@ from sim.tracking import reward_terms as eq9_terms
 LANDED_IN_AIR = mavlink.MAV_LANDED_STATE_IN_AIR
 MSG_HOME_POSITION = mavlink.MAVLINK_MSG_ID_HOME_POSITION
 RECORD_TELEMETRY_HZ = 5.0
+HEARTBEAT_WALL_FLOOR_S = 3.0
+"""Before tracking, at a speedup above 1: wall seconds without a heartbeat before the
+heartbeat grace can end a flight (``FlightController._heartbeat_gone``)."""
 """Measured telemetry rows recorded per vehicle second (between decisions)."""
 USED_MESSAGES = frozenset(
     getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
@@ -221,6 +224,8 @@ class FlightController:
         self.armed = False
         self.landed_state: int | None = None
         self.heartbeat_t = -math.inf
+        self.heartbeat_wall = wall()
+        """Wall time of the last vehicle heartbeat (:meth:`_heartbeat_gone`)."""
         self.telemetry_t = -math.inf
         self.home_msg: Any = None
         self.expected_mode: int | None = None
@@ -291,6 +296,7 @@ class FlightController:
 
     def _on_heartbeat(self, msg: Any) -> None:
         self.heartbeat_t = self.clock.now()
+        self.heartbeat_wall = self.wall()
         self.armed = is_armed(msg.base_mode)
         if msg.custom_mode != self.mode:
             old = "-" if self.mode is None else self.modes.name(self.mode)
@@ -393,10 +399,26 @@ class FlightController:
                 raise FlightError(f"timed out after {timeout_t:g} s (vehicle time) {what}")
             self._wait(now + 0.05)
 
+    def _heartbeat_gone(self, now: float) -> bool:
+        """No heartbeat for ``heartbeat_grace_s`` of vehicle time. Before tracking starts,
+        with a speedup above 1 (a simulator), the gap must also last
+        :data:`HEARTBEAT_WALL_FLOOR_S` of wall time: vehicle time is extrapolated from the
+        wall clock between stamps, and a simulator that stalls for a second while it is
+        still starting (cold caches, a busy host) is not a lost vehicle. From the first
+        decision on, the grace is vehicle time alone, the same at any speedup."""
+        fs = self.cfg.failsafe
+        if now - self.heartbeat_t <= fs.heartbeat_grace_s:
+            return False
+        if self.track_t0 is None and self.clock.speedup > 1.0:
+            return self.wall() - self.heartbeat_wall > HEARTBEAT_WALL_FLOOR_S
+        return True
+
     def _check_heartbeat(self) -> None:
-        age = self.clock.now() - self.heartbeat_t
-        if age > self.cfg.failsafe.heartbeat_grace_s:
-            raise FlightError(f"vehicle heartbeat lost for {age:.1f} s on {self.link.device}")
+        now = self.clock.now()
+        if self._heartbeat_gone(now):
+            raise FlightError(
+                f"vehicle heartbeat lost for {now - self.heartbeat_t:.1f} s on {self.link.device}"
+            )
 
     def status(self) -> Status:
         now = self.clock.now()
@@ -636,10 +658,7 @@ class FlightController:
             if fs is Failsafe.OVERRIDE and self.failsafe is not Failsafe.OVERRIDE:
                 self.expected_mode = None
             self._transition(fs, now)
-            if (
-                fs is Failsafe.HEARTBEAT_LOST
-                and now - self.heartbeat_t > cfg.failsafe.heartbeat_grace_s
-            ):
+            if fs is Failsafe.HEARTBEAT_LOST and self._heartbeat_gone(now):
                 return EXIT_HEARTBEAT_LOST, (
                     f"vehicle heartbeat lost for {now - self.heartbeat_t:.1f} s"
                 )
