@@ -20,10 +20,9 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from mavtrack.evaluate import rollout
-from mavtrack.learn.residual_td3 import VALIDATION_SEED, wide_pool
+from mavtrack.env import EPISODE_STEPS
+from mavtrack.learn.residual_td3 import VALIDATION_SEED, validation_gains, validation_tasks
 from mavtrack.policy import load_policy
-from sim.tasks import TRAIN_TASKS, resolve_task
 
 SELECT_SEED = VALIDATION_SEED + 500_000
 
@@ -34,20 +33,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=20, help="per task (default: 20)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    tasks = [resolve_task(t) for t in TRAIN_TASKS] + wide_pool(5, 4)[0]
+    tasks = validation_tasks(("mix",), seed=0)  # the validation tasks of the residual runs
     names = [t.name for t in tasks]
-    seeds = [[SELECT_SEED + 1000 * k + i for i in range(args.episodes)] for k in range(len(tasks))]
-    base = [
-        rollout(load_policy("pursuit"), t, s).rewards.sum(axis=0)
-        for t, s in zip(tasks, seeds, strict=True)
-    ]
+    base: dict[int, np.ndarray] = {}
     rows = []
     for spec in args.policy:
-        pol = load_policy(spec)
-        gains = [
-            float(np.mean(rollout(pol, t, s).rewards.sum(axis=0) - b))
-            for t, s, b in zip(tasks, seeds, base, strict=True)
-        ]
+        gains = validation_gains(
+            load_policy(spec), tasks, args.episodes, EPISODE_STEPS, SELECT_SEED, base
+        )
         rows.append(
             {
                 "policy": spec,

@@ -42,8 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from mavtrack.evaluate import rollout
-from mavtrack.learn.residual_td3 import VALIDATION_SEED, wide_pool
+from mavtrack.learn.residual_td3 import validation_gains, validation_tasks, wide_pool
 from mavtrack.pursuit import PursuitPolicy
 from mavtrack.residual import (
     FEATURE_SETS,
@@ -216,7 +215,7 @@ class ESTrainer:
             if any(t in ("wide", "mix") for t in c.tasks)
             else ([], 0)
         )
-        self.val_tasks = self._validation_tasks()
+        self.val_tasks = validation_tasks(c.tasks, c.seed)
         self._val_base: dict[int, np.ndarray] = {}
         if resume:
             with np.load(state, allow_pickle=False) as z:
@@ -247,17 +246,6 @@ class ESTrainer:
                 out.append(resolve_task(named[j % len(named)]))
         return out
 
-    def _validation_tasks(self) -> list[Task]:
-        c = self.config
-        names = [t for t in c.tasks if t not in ("train", "wide", "mix")]
-        tasks: list[Task] = []
-        if any(t in ("train", "mix") for t in c.tasks):
-            tasks += [resolve_task(t) for t in TRAIN_TASKS]
-        if any(t in ("wide", "mix") for t in c.tasks):
-            tasks += wide_pool(5, c.seed + 4)[0]
-        tasks += [resolve_task(t) for t in names]
-        return tasks
-
     # ---- policy -------------------------------------------------------------------------------
     def policy(self, theta: np.ndarray | None = None) -> ResidualPolicy:
         c = self.config
@@ -270,15 +258,9 @@ class ESTrainer:
         """(worst task's, mean) gain over pursuit on the validation episodes (the same
         episodes as :meth:`ResidualTrainer.validate`)."""
         c = self.config
-        gains = []
-        pol = self.policy()
-        for k, task in enumerate(self.val_tasks):
-            seeds = [VALIDATION_SEED + 1000 * k + i for i in range(c.val_episodes)]
-            mine = rollout(pol, task, seeds, c.max_steps).rewards.sum(axis=0)
-            if k not in self._val_base:
-                base = rollout(PursuitPolicy(), task, seeds, c.max_steps).rewards.sum(axis=0)
-                self._val_base[k] = base
-            gains.append(float(np.mean(mine - self._val_base[k])))
+        gains = validation_gains(
+            self.policy(), self.val_tasks, c.val_episodes, c.max_steps, baseline=self._val_base
+        )
         return min(gains), float(np.mean(gains))
 
     # ---- one generation -------------------------------------------------------------------

@@ -112,6 +112,43 @@ def wide_pool(size: int, seed: int) -> tuple[list[Task], int]:
     return pool, rejected
 
 
+def validation_tasks(tasks: tuple[str, ...], seed: int) -> list[Task]:
+    """The validation tasks of a run on ``tasks`` (``train``, ``wide``, ``mix`` or names):
+    the five §4.2 modes with ``train``/``mix``, five :func:`wide_pool` draws (pool seed
+    ``seed + 4``) with ``wide``/``mix``, and the named tasks."""
+    names = [t for t in tasks if t not in ("train", "wide", "mix")]
+    out: list[Task] = []
+    if any(t in ("train", "mix") for t in tasks):
+        out += [resolve_task(t) for t in TRAIN_TASKS]
+    if any(t in ("wide", "mix") for t in tasks):
+        out += wide_pool(5, seed + 4)[0]
+    out += [resolve_task(t) for t in names]
+    return out
+
+
+def validation_gains(
+    policy: Any,
+    tasks: list[Task],
+    episodes: int,
+    max_steps: int,
+    first_seed: int = VALIDATION_SEED,
+    baseline: dict[int, np.ndarray] | None = None,
+) -> list[float]:
+    """Mean return gain over pursuit per task: ``episodes`` paired episodes of task k with
+    seeds ``first_seed + 1000 k + i``. ``baseline`` caches pursuit's returns by k."""
+    gains = []
+    for k, task in enumerate(tasks):
+        seeds = [first_seed + 1000 * k + i for i in range(episodes)]
+        mine = rollout(policy, task, seeds, max_steps).rewards.sum(axis=0)
+        base = None if baseline is None else baseline.get(k)
+        if base is None:
+            base = rollout(PursuitPolicy(), task, seeds, max_steps).rewards.sum(axis=0)
+            if baseline is not None:
+                baseline[k] = base
+        gains.append(float(np.mean(mine - base)))
+    return gains
+
+
 @dataclass
 class ResidualConfig:
     """One residual training run (``tools/train_residual.py`` builds it from flags)."""
@@ -243,7 +280,7 @@ class ResidualTrainer:
         self.pool_rejected = 0
         if any(t in ("wide", "mix") for t in c.tasks):
             self.pool, self.pool_rejected = wide_pool(c.pool_size, c.seed + 3)
-        self.val_tasks = self._validation_tasks()
+        self.val_tasks = validation_tasks(c.tasks, c.seed)
         self._val_base: dict[int, np.ndarray] = {}
         self.best: tuple[float, list[np.ndarray]] | None = None
         self.wall_s = 0.0
@@ -265,17 +302,6 @@ class ResidualTrainer:
                 out.append(resolve_task(named[j % len(named)]))
         return out
 
-    def _validation_tasks(self) -> list[Task]:
-        c = self.config
-        names = [t for t in c.tasks if t not in ("train", "wide", "mix")]
-        tasks: list[Task] = []
-        if any(t in ("train", "mix") for t in c.tasks):
-            tasks += [resolve_task(t) for t in TRAIN_TASKS]
-        if any(t in ("wide", "mix") for t in c.tasks):
-            tasks += wide_pool(5, c.seed + 4)[0]
-        tasks += [resolve_task(t) for t in names]
-        return tasks
-
     # ---- policy ---------------------------------------------------------------------------
     def weights(self) -> list[np.ndarray]:
         return [p.detach().numpy()[0].copy() for p in self.actor.flat_params()]
@@ -288,16 +314,9 @@ class ResidualTrainer:
         """(worst task's, mean) return gain over pursuit on the validation episodes:
         ``val_episodes`` paired seeds per validation task."""
         c = self.config
-        per = c.val_episodes
-        gains = []
-        pol = self.policy()
-        for k, task in enumerate(self.val_tasks):
-            seeds = [VALIDATION_SEED + 1000 * k + i for i in range(per)]
-            mine = rollout(pol, task, seeds, c.max_steps).rewards.sum(axis=0)
-            if k not in self._val_base:
-                base = rollout(PursuitPolicy(), task, seeds, c.max_steps).rewards.sum(axis=0)
-                self._val_base[k] = base
-            gains.append(float(np.mean(mine - self._val_base[k])))
+        gains = validation_gains(
+            self.policy(), self.val_tasks, c.val_episodes, c.max_steps, baseline=self._val_base
+        )
         return min(gains), float(np.mean(gains))
 
     # ---- learning ---------------------------------------------------------------------------
@@ -437,4 +456,12 @@ class ResidualTrainer:
         )
 
 
-__all__ = ["ResidualConfig", "ResidualTrainer", "round_seeds", "wide_pool", "wide_task"]
+__all__ = [
+    "ResidualConfig",
+    "ResidualTrainer",
+    "round_seeds",
+    "validation_gains",
+    "validation_tasks",
+    "wide_pool",
+    "wide_task",
+]
