@@ -177,13 +177,11 @@ class ESTrainer:
         if not resume and (self.out / "metrics.csv").exists():
             raise ValueError(f"{self.out} already holds a run; use --resume or another folder")
         src = load_residual(c.init) if c.init else None
+        weights: list[np.ndarray] | None = None
         if src is not None:
             c.scale = (float(src.scale[0]), float(src.scale[1]))
             c.feature_set, c.gate_m = src.feature_set, src.gate_m
             c.hidden = tuple(int(w.shape[1]) for w in src.weights[0:-2:2])
-        self.shapes = _shapes(c.feature_set, c.hidden)
-        self.dim = sum(int(np.prod(s)) for s in self.shapes)
-        if src is not None:
             weights = [np.asarray(w, dtype=np.float64) for w in src.weights]
             if c.widen_to is not None:
                 if (src.feature_set, c.widen_to) != ("rich", "history"):
@@ -193,8 +191,9 @@ class ESTrainer:
                 extra = FEATURE_SETS["history"] - FEATURE_SETS["rich"]
                 weights[0] = np.vstack([weights[0], np.zeros((extra, weights[0].shape[1]))])
                 c.feature_set = "history"
-                self.shapes = _shapes(c.feature_set, c.hidden)
-                self.dim = sum(int(np.prod(s)) for s in self.shapes)
+        self.shapes = _shapes(c.feature_set, c.hidden)
+        self.dim = sum(int(np.prod(s)) for s in self.shapes)
+        if weights is not None:
             self.theta = np.concatenate([w.ravel() for w in weights])
         else:  # He-uniform hidden layers, zero last layer: pi = 0, the policy is pursuit
             rng = np.random.default_rng(c.seed)
