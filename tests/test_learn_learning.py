@@ -72,7 +72,7 @@ def test_fine_tune_from_meta_checkpoint_starts_better(tmp_path: Path) -> None:
         out=str(tmp_path / "meta"),
         checkpoint_every=100,
         # the per-episode reset reading (docs/algorithm.md): steadier at this tiny scale
-        agent=dict(learning_starts=200, bf16=True, reset="episode"),
+        agent=dict(learning_starts=200, reset="episode"),
     )
     ckpt = Trainer(meta).run()
     task = tmp_path / "related.toml"

@@ -205,8 +205,17 @@ def test_act_shapes_and_bounds() -> None:
     assert agent.random_actions().shape == (3, 2)
 
 
-def test_compiled_update_matches_eager() -> None:
-    """``compile=True`` runs the same maths (Inductor may reorder float sums)."""
+def test_compiled_update_matches_eager(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``compile=True`` runs the same maths (Inductor may reorder float sums).
+
+    The graphs are captured by Dynamo and differentiated by AOTAutograd as under
+    ``compile=True``, then run by the ``aot_eager`` backend: Inductor's code generation
+    (torch's, not ours) costs about a minute of C++ compiling on 2 cores, so the suite
+    leaves it to ``tools/bench_train.py``'s compiled rows."""
+    compile_ = torch.compile
+    monkeypatch.setattr(
+        torch, "compile", lambda fn, **kw: compile_(fn, backend="aot_eager", **kw)
+    )
     b = _batch(2, 16)
     agents = {
         c: TD3(TD3Config(hidden=(16, 16), batch_size=16, compile=c, bf16=False), agents=2)

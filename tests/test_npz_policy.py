@@ -488,4 +488,8 @@ def test_the_shipped_meta_policy_reproduces_its_stored_evaluation(
     stored = meta["metrics"]["task1"]
     assert stored["seed"] >= 1_000_000_000  # evaluation seeds, never training ones
     res = evaluate(pol, "task1", episodes=stored["episodes"], seed=stored["seed"])
-    assert res.summary["mean_return"] == pytest.approx(stored["mean_return"], abs=1e-3)
+    # 400 closed-loop steps amplify BLAS rounding: the same file scored 740.64 (AVX-512
+    # OpenBLAS kernels, 1 or 2 threads), 741.57 (OPENBLAS_CORETYPE=Haswell, as an AVX2-only
+    # AMD machine runs it), 741.97 (Haswell, 1 thread) and 741.95 (Sandybridge): a spread of
+    # 1.33. The tolerance is three times that; a wrong policy or env misses it by far.
+    assert res.summary["mean_return"] == pytest.approx(stored["mean_return"], abs=4.0)

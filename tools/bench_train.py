@@ -63,6 +63,7 @@ import torch
 import mavtrack  # noqa: F401  (registers the env)
 from mavtrack.learn.buffers import MultiTaskReplayBuffer, ReplayBatch
 from mavtrack.learn.config import TD3Config, TrainConfig
+from mavtrack.learn.machine import describe, has_amx_bf16
 from mavtrack.learn.nets import ACT_DIM, OBS_DIM
 from mavtrack.learn.td3 import TD3
 from mavtrack.learn.train import Trainer
@@ -318,7 +319,7 @@ def run_updates(chunks: int, reps: int, threads: int = 1) -> None:
     print("|---|---|---|---|")
     for agents in (1, 5):
         batch = fixed_batch(agents)
-        for bf16 in (False, True):
+        for bf16 in (False, True) if BF16_ROWS else (False,):
             cfg = TD3Config(bf16=bf16)
             fns = [ours_update(cfg, agents)]
             if agents == 1 and not bf16:
@@ -521,6 +522,14 @@ RUNS: tuple[tuple[str, str, int], ...] = (
 """(name, dtype, stacked members E) of each row. Both SB3 rows run in every block (at
 their own thread count), so each block has its SB3 baseline measured alongside."""
 
+BF16_ROWS = True
+"""Whether the bf16 rows run: only where AMX-BF16 is found, or with ``--force-bf16``."""
+
+
+def loop_runs() -> tuple[tuple[str, str, int], ...]:
+    """The rows of the loop table this run measures (bf16 ones only where they belong)."""
+    return tuple(r for r in RUNS if BF16_ROWS or r[1] != "bf16")
+
 
 def with_threads(run: Runner, threads: int) -> Runner:
     def chunk() -> float:
@@ -575,12 +584,13 @@ def run_loop(args: argparse.Namespace) -> None:
         torch._dynamo.reset()  # compiled kernels bake in the thread count
         print(f"block: ours at {th} thread(s)", flush=True)
         with tempfile.TemporaryDirectory() as tmp:
-            runners = [make_runner(name, dt, s, w, tmp) for name, dt, _ in RUNS]
-            rates: list[list[float]] = [[] for _ in RUNS]
+            runs = loop_runs()
+            runners = [make_runner(name, dt, s, w, tmp) for name, dt, _ in runs]
+            rates: list[list[float]] = [[] for _ in runs]
             for _ in range(k):
                 for i, run in enumerate(runners):
                     rates[i].append(run())
-        for (name, dt, e), r in zip(RUNS, rates, strict=True):
+        for (name, dt, e), r in zip(runs, rates, strict=True):
             rate = statistics.median(r)
             own = th if not name.startswith("SB3") else (1 if "1 thread" in name else 2)
             f32 = rate * flops / (gemms[own]["fp32", e] * 1e9)
@@ -592,7 +602,7 @@ def run_loop(args: argparse.Namespace) -> None:
     print("x SB3: against the faster SB3 row of the same block (measured alongside).")
     print(f"| {'run':28s} | thr | dtype | upd/s | x SB3 | of fp32 GEMM | of bf16 GEMM |")
     print(f"|{'-' * 30}|-----|-------|-------|-------|--------------|--------------|")
-    per_block = len(RUNS)
+    per_block = len(loop_runs())
     for b in range(len(args.threads)):
         block = table[b * per_block : (b + 1) * per_block]
         sb3 = max(r[3] for r in block if r[0].startswith("SB3"))
@@ -610,6 +620,9 @@ def main() -> None:
         "--sections", default="e2e,update", help="comma-separated: e2e,update,bf16,loop"
     )
     ap.add_argument("--quick", action="store_true", help="shorter runs")
+    ap.add_argument(
+        "--force-bf16", action="store_true", help="run the bf16 rows on a CPU without AMX-BF16"
+    )
     ap.add_argument("--repeats", type=int, default=3, help="e2e rounds (median)")
     ap.add_argument("--blocks", default="td3,meta", help="e2e: blocks to run (td3,meta)")
     ap.add_argument(
@@ -649,6 +662,14 @@ def main() -> None:
         args.steps, args.chunks, reps = 60, 3, 15
     sections = args.sections.split(",")
     print(f"torch {torch.__version__}, {os.cpu_count()} CPUs, load {os.getloadavg()[0]:.1f}")
+    machine = describe()
+    print(f"CPU: {machine['cpu']}; flags: {', '.join(machine['flags'])}; numerics: "
+          f"{machine['numerics']}")
+    global BF16_ROWS
+    BF16_ROWS = has_amx_bf16() or args.force_bf16
+    if not BF16_ROWS:
+        print("bf16 rows skipped: no AMX-BF16 here, where torch runs bf16 emulated or widened "
+              "(many times slower than fp32); --force-bf16 measures them anyway")
     if args.report:
         e2e_report([r for path in args.report for r in read_log(path)])
         return
@@ -665,7 +686,7 @@ def main() -> None:
     if "update" in sections:
         for th in args.update_threads:
             run_updates(args.chunks, reps, th)
-    if "bf16" in sections:
+    if "bf16" in sections and BF16_ROWS:
         run_bf16_learning(args.seeds, args.bf16_episodes)
     if "loop" in sections:
         run_loop(args)

@@ -6,8 +6,10 @@ cd "$(dirname "$0")/.."
 bash tools/install.sh dev,bench,mavsdk,ray,results
 [ -n "${VIRTUAL_ENV:-}" ] || . .venv/bin/activate
 python -m ruff check .
+echo "== machine and numerics =="
+python -m mavtrack.learn.machine
 set +e
-python -m pytest -q "$@"
+python -m pytest -q --durations=15 "$@"
 rc=$?
 set -e
 if [ "$rc" -eq 5 ]; then

@@ -8,24 +8,44 @@ free when it starts; it prints both choices.
 from __future__ import annotations
 
 import os
+import platform
+import sys
 from functools import cache
+
+VECTOR_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_tile", "amx_bf16")
+"""The CPU flags that decide the numerics (printed by ``python -m mavtrack.learn.machine``)."""
 
 
 @cache
+def cpu_info() -> tuple[str, frozenset[str]]:
+    """The CPU's model name and its flag set (Linux /proc/cpuinfo; elsewhere the platform's
+    processor string and no flags)."""
+    model, flags = "", frozenset()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                key = key.strip()
+                if key == "model name" and not model:
+                    model = value.strip()
+                elif key == "flags" and not flags:
+                    flags = frozenset(value.split())
+                if model and flags:
+                    break
+    except OSError:
+        pass
+    return model or platform.processor() or "unknown CPU", flags
+
+
 def has_amx_bf16() -> bool:
     """True if the CPU has AMX-BF16 (Linux: the ``amx_bf16`` flag in /proc/cpuinfo).
 
     ``torch.backends.cpu.get_cpu_capability()`` names the vector ISA only ("AVX512"),
     not AMX, so the kernel's flag list is read; elsewhere (no /proc) this is False.
+    Without AMX (an AVX2-only AMD, or AVX-512 without AMX) bf16 stays off: there torch
+    emulates or widens bf16 and it is no faster than fp32, often many times slower.
     """
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("flags"):
-                    return "amx_bf16" in line.split()
-    except OSError:
-        pass
-    return False
+    return "amx_bf16" in cpu_info()[1]
 
 
 def usable_cores() -> int:
@@ -58,3 +78,46 @@ def pick_threads(members: int, bf16: bool, free: float | None = None) -> int:
         return 1
     free = free_cores() if free is None else free
     return max(1, min(usable_cores(), int(free + 0.25)))
+
+
+def describe() -> dict[str, object]:
+    """The machine and the numerics the trainer picks on it (CI prints this first)."""
+    model, flags = cpu_info()
+    out: dict[str, object] = {
+        "cpu": model,
+        "flags": [f for f in VECTOR_FLAGS if f in flags],
+        "cores": usable_cores(),
+        "numerics": "bf16 (AMX-BF16 found)" if has_amx_bf16() else "fp32 (no AMX-BF16)",
+        "threads_single_agent": pick_threads(1, has_amx_bf16(), float(usable_cores())),
+        "threads_five_stacked": pick_threads(5, has_amx_bf16(), float(usable_cores())),
+    }
+    try:
+        import numpy as np
+
+        out["numpy_simd"] = list(np.__config__.CONFIG["SIMD Extensions"]["found"])
+    except (ImportError, KeyError, TypeError):  # numpy's config layout varies by release
+        pass
+    try:
+        from threadpoolctl import threadpool_info
+
+        out["blas"] = [f"{i['internal_api']} {i.get('architecture') or ''} x{i['num_threads']}"
+                       for i in threadpool_info()]
+    except ImportError:
+        pass
+    if "torch" in sys.modules or _importable("torch"):
+        import torch
+
+        out["torch"] = f"{torch.__version__}, {torch.backends.cpu.get_cpu_capability()}"
+    return out
+
+
+def _importable(name: str) -> bool:
+    from importlib.util import find_spec
+
+    return find_spec(name) is not None
+
+
+if __name__ == "__main__":
+    for key, value in describe().items():
+        text = ", ".join(map(str, value)) if isinstance(value, list) else value
+        print(f"{key:>22}: {text}")
