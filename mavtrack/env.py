@@ -8,6 +8,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from mavtrack import register_env
 from sim.dynamics import HEADING, SPEED, X, Y
 from sim.tasks import Task, resolve_task
 from sim.tracking import ACT_DIM, EPISODE_STEPS, OBS_DIM, REWARD_TERMS, RewardParams
@@ -175,3 +176,6 @@ class TrackingEnv(gym.Env):
             bool(truncated),
             self._info(terms),
         )
+
+
+register_env()

@@ -93,6 +93,31 @@ def find_shipped(name: str, folder: Path | None = None) -> Path | None:
     return shipped[hits[0]] if hits else None
 
 
+def default_policies(folder: Path | None = None) -> tuple[str, dict[str, str]]:
+    """``defaults.toml`` in the shipped-policies folder: its ``default`` and its ``[tasks]``
+    table (task -> policy name); ``("pursuit", {})`` when there is no such file.
+
+    Raises ValueError for a file that cannot be read or has the wrong shape.
+    """
+    import tomllib
+
+    path = (policies_dir() if folder is None else folder) / DEFAULTS_FILE
+    if not path.is_file():
+        return "pursuit", {}
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read the default policies: {exc}") from None
+    tasks, default = data.get("tasks", {}), data.get("default", "pursuit")
+    if (
+        not isinstance(tasks, dict)
+        or not isinstance(default, str)
+        or not all(isinstance(v, str) for v in tasks.values())
+    ):
+        raise ValueError(f"{path}: want default = NAME and a [tasks] table of TASK = NAME")
+    return default, dict(tasks)
+
+
 def default_policy(task: str | None, folder: Path | None = None) -> str:
     """The policy ``--policy auto`` flies on ``task`` (a task name; None: unknown, as on a
     real vehicle): the ``[tasks]`` entry of ``defaults.toml`` in the shipped-policies
@@ -101,20 +126,9 @@ def default_policy(task: str | None, folder: Path | None = None) -> str:
     A learned policy is listed there only for the tasks where it beats pursuit on held-out
     evaluation seeds (its ``.md`` beside it gives the table).
     """
-    import tomllib
-
-    path = (policies_dir() if folder is None else folder) / DEFAULTS_FILE
-    if not path.is_file():
-        return "pursuit"
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read the default policies: {exc}") from None
-    tasks = data.get("tasks", {})
-    if not isinstance(tasks, dict) or not isinstance(data.get("default", "pursuit"), str):
-        raise ValueError(f"{path}: want default = NAME and a [tasks] table of TASK = NAME")
+    default, tasks = default_policies(folder)
     name = tasks.get(task) if task is not None else None
-    return str(name if name is not None else data.get("default", "pursuit"))
+    return name if name is not None else default
 
 
 def policy_scales(policy: Policy) -> ObservationScales:
@@ -180,6 +194,9 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
                 f"{path}: a policy.npz holds one actor (member {held or 0}), not member {member}"
             )
         return pol
+    from mavtrack.extras import require_extra
+
+    require_extra("train", f"the torch policy file {path}", ("torch",))
     from mavtrack.learn.export import policy_from_file
 
     return policy_from_file(path, member)

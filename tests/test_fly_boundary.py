@@ -3,8 +3,10 @@
 A companion computer runs ``mavtrack fly`` without the simulator: after a whole (short)
 flight, run in a fresh interpreter, none of the simulated vehicle, target, server,
 services or the sim's test client is loaded, and neither is torch (the pursuit policy,
-or a ``policy.npz``) nor rerun (no recording). The ``.npz`` flight normalises with the
-scales stored in the file.
+or a ``policy.npz``), gymnasium nor rerun (no recording). The ``.npz`` flight normalises
+with the scales stored in the file. ``mavtrack --help`` and a ``mavtrack sim`` run load
+none of torch, gymnasium or rerun either: fly and sim are the core install
+(tests/test_core_install.py installs it alone).
 """
 
 from __future__ import annotations
@@ -27,14 +29,17 @@ FORBIDDEN = (
     "sim.mavlink.testing",
     "sim.mavlink.link",
     "torch",
+    "gymnasium",
     "rerun",
 )
+EXTRAS = ("torch", "gymnasium", "rerun", "matplotlib", "ray")
 
 SCRIPT = """
 import json, sys
 from mavtrack.cli import main
 code = main(["fly", "--sim", "--steps", "5", "--alt", "10", "--json", "-q", *sys.argv[1:]])
-loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("sim", "mavtrack", "torch", "rerun"))
+tops = ("sim", "mavtrack", "torch", "gymnasium", "rerun")
+loaded = sorted(m for m in sys.modules if m.split(".")[0] in tops)
 print(json.dumps({"code": code, "loaded": loaded}), file=sys.stderr)
 """
 
@@ -84,3 +89,45 @@ def test_a_flight_loads_no_simulator_torch_or_rerun(policy, tmp_path):
         assert {"npz": "mavtrack.npz_policy", "residual-auto": "mavtrack.residual"}[
             policy
         ] in loaded
+
+
+CORE_SCRIPT = """
+import contextlib, io, json, socket, sys
+from mavtrack.cli import main
+out = io.StringIO()
+with contextlib.redirect_stdout(out):
+    try:
+        main(["--help"])
+    except SystemExit as exc:
+        assert exc.code == 0, exc.code
+    for cmd in ("fly", "sim", "train", "eval", "export", "experiment", "replay", "tasks"):
+        try:
+            main([cmd, "--help"])
+        except SystemExit as exc:
+            assert exc.code == 0, (cmd, exc.code)
+help_loaded = sorted({m.split(".")[0] for m in sys.modules})
+gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+gcs.bind(("127.0.0.1", 0))
+port = gcs.getsockname()[1]
+code = main(["sim", "--udp", f"127.0.0.1:{port}", "--speedup", "max", "--duration", "3",
+             "--quiet"])
+gcs.settimeout(5)
+got = len(gcs.recv(4096))
+print(json.dumps({"code": code, "got": got, "help": help_loaded,
+                  "sim": sorted({m.split(".")[0] for m in sys.modules})}))
+"""
+
+
+def test_help_and_a_sim_run_load_no_extra():
+    """Every subcommand's ``--help`` (the whole parser), then a 3 s ``mavtrack sim`` that
+    really sends, import none of the extras' modules: the world and the vehicle are
+    numpy and pymavlink alone."""
+    out = subprocess.run(
+        [sys.executable, "-c", CORE_SCRIPT], capture_output=True, text=True, timeout=80
+    )
+    assert out.returncode == 0, out.stderr
+    report = json.loads(out.stdout.strip().splitlines()[-1])
+    assert report["code"] == 0 and report["got"] > 0
+    for phase in ("help", "sim"):
+        assert [m for m in report[phase] if m in EXTRAS] == [], phase
+    assert "pymavlink" in report["sim"] and "numpy" in report["sim"]

@@ -3,7 +3,7 @@
 # lint and run the whole test suite. This is the README's test command; .ci/run calls it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash tools/install.sh dev,bench,mavsdk,ray,results
+bash tools/install.sh dev,bench,mavsdk,ray,results  # and mavtrack[all]
 [ -n "${VIRTUAL_ENV:-}" ] || . .venv/bin/activate
 python -m ruff check .
 set +e

@@ -1,7 +1,9 @@
 """The ``mavtrack`` command line: thin wrappers over library functions.
 
 Each subcommand lives in its own module exposing ``register(subparsers)``, which adds
-its parser and sets ``func`` (called with the parsed args, returning an exit code).
+its parser and sets ``func`` (called with the parsed args, returning an exit code). The
+modules import only the core dependencies at the top, so ``--help`` and the core-only
+commands (``fly``, ``sim``, ``tasks``) work without the extras (``mavtrack.extras``).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import importlib
 import sys
 
 from mavtrack import __version__
+from mavtrack.extras import MissingExtraError, extra_of, missing_module
 
 SUBCOMMANDS: tuple[str, ...] = (
     "fly",
@@ -48,6 +51,15 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except CLIError as exc:
         print(f"mavtrack {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except MissingExtraError as exc:  # one line, no traceback
+        print(exc, file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:  # a path no command checked up front
+        extra = extra_of(exc.name or "")
+        if extra is None or missing_module(extra) is None:  # not an extra that is missing
+            raise
+        print(MissingExtraError(f"mavtrack {args.command}", extra, exc.name or ""), file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"mavtrack {args.command}: interrupted", file=sys.stderr)

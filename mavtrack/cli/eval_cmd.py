@@ -4,18 +4,21 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.table import Table
 
 from mavtrack.cli import CLIError
-from mavtrack.env import EPISODE_STEPS
-from mavtrack.evaluate import EvalResult, evaluate
+from mavtrack.extras import require_extra
 from mavtrack.metrics import json_safe
 from mavtrack.policy import AUTO, BUILTIN_POLICIES, Policy, default_policy, load_policy
 from sim.seeds import SeedRangeError, check_eval_seeds
 from sim.tasks import TaskFileError, resolve_task
-from sim.tracking import RewardParams
+from sim.tracking import EPISODE_STEPS, RewardParams
+
+if TYPE_CHECKING:
+    from mavtrack.evaluate import EvalResult
 
 JSON_KEYS = (
     "mean_return",
@@ -100,6 +103,12 @@ def _row(value: object, digits: int = 2) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    require_extra("train", "mavtrack eval", ("gymnasium",))  # the env; torch for .pt files
+    if args.record or args.spawn or args.connect:
+        flag = "--record" if args.record else "--spawn" if args.spawn else "--connect"
+        require_extra("record", f"mavtrack eval {flag}")
+    from mavtrack.evaluate import evaluate
+
     if args.episodes < 1:
         raise CLIError("--episodes must be >= 1")
     if args.steps < 1:

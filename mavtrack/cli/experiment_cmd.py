@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from mavtrack.cli import CLIError
+from mavtrack.extras import require_extra
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -69,6 +70,7 @@ def _spec(arg: str):
 
 
 def run(args: argparse.Namespace) -> int:
+    require_extra("train", "mavtrack experiment run")
     from rich.console import Console
 
     from mavtrack.experiment.runner import plan, ray_available, run_experiment
@@ -103,6 +105,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def report(args: argparse.Namespace) -> int:
+    if args.figures:  # PNGs (matplotlib), replays (rerun) of the checkpoints (torch, gymnasium)
+        require_extra("all", "mavtrack experiment report --figures")
     from mavtrack.experiment.report import load_summary
     from mavtrack.experiment.report import report as render
 

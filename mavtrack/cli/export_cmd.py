@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from mavtrack.cli import CLIError
+from mavtrack.extras import require_extra
 
 if TYPE_CHECKING:
     from mavtrack.policy import Policy
@@ -50,6 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    require_extra("train", "mavtrack export")
     from mavtrack.learn.export import export_npz
     from mavtrack.metrics import json_safe
     from mavtrack.npz_policy import load_npz_policy

@@ -16,6 +16,27 @@ DEFAULT_SIM_SPEEDUP = 20.0
 SIM_EPISODE_STEPS = 400
 
 
+def auto_sentence() -> str:
+    """What ``--policy auto`` flies, read from ``policies/defaults.toml`` (for ``--help``)."""
+    from mavtrack.policy import default_policies
+
+    try:
+        default, tasks = default_policies()
+    except ValueError:
+        return "The default policy is the one policies/defaults.toml names for the task."
+    by_policy: dict[str, list[str]] = {}
+    for task, name in tasks.items():
+        if name != default:
+            by_policy.setdefault(name, []).append(task)
+    if not by_policy:
+        return f"The default policy is {default}."
+    where = "; ".join(f"{', '.join(ts)}: {name}" for name, ts in by_policy.items())
+    return (
+        f"The default policy is {default}, except on the sim tasks where a shipped learned "
+        f"policy beats it on held-out seeds (policies/defaults.toml: {where})."
+    )
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "fly",
@@ -26,9 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "policy's Eq. 5 action as SET_POSITION_TARGET_LOCAL_NED velocity + yaw (mask "
             "2503) at the trained 1 s decision period, re-sent at 20 Hz, with failsafes. "
             "`mavtrack fly --sim` starts `mavtrack sim` on loopback and flies one 400-step "
-            "episode per --episodes. The default policy is pursuit, except on the sim tasks "
-            "where a shipped learned policy beats it on held-out seeds (policies/defaults.toml"
-            ": evasive, circle). See docs/fly.md."
+            f"episode per --episodes. {auto_sentence()} See docs/fly.md."
         ),
     )
     p.add_argument(
@@ -309,6 +328,11 @@ def _validate(args: argparse.Namespace) -> None:
         raise CLIError("--connect-timeout must be positive")
     if (args.spawn or args.viewer) and not args.record and args.episodes > 1:
         raise CLIError("live viewing streams one flight: use --episodes 1")
+    if args.record or args.spawn or args.viewer:  # before any flight, not in the recorder
+        from mavtrack.extras import require_extra
+
+        flag = "--record" if args.record else "--spawn" if args.spawn else "--viewer"
+        require_extra("record", f"mavtrack fly {flag}")
     if args.sim:
         from sim.tasks import TaskFileError, resolve_task
 

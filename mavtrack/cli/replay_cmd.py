@@ -14,6 +14,7 @@ from rich.console import Console
 from rich.table import Table
 
 from mavtrack.cli import CLIError
+from mavtrack.extras import require_extra
 from mavtrack.metrics import json_safe, summarize
 
 
@@ -83,6 +84,7 @@ def _print_table(path: Path, meta: dict[str, Any], episodes: list[dict[str, Any]
 
 
 def run(args: argparse.Namespace) -> int:
+    require_extra("record", "mavtrack replay")
     from mavtrack.recording.readback import RecordingError, episode_metrics_from_file
 
     path = Path(args.file)

@@ -18,6 +18,7 @@ import typing
 from typing import Any, Literal
 
 from mavtrack.cli import CLIError
+from mavtrack.extras import require_extra
 from mavtrack.learn.config import (
     ALGOS,
     MetaTD3Config,
@@ -158,6 +159,7 @@ RESUMED_FIELDS = ("episodes", "seed", "max_steps", "checkpoint_every", "threads"
 
 
 def run(args: argparse.Namespace) -> int:
+    require_extra("train", "mavtrack train")
     from mavtrack.learn.checkpoint import CheckpointError
     from mavtrack.learn.train import CHECKPOINT_NAME, POLICY_NAME, Trainer
 
