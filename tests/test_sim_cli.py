@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import signal
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -14,6 +13,7 @@ import pytest
 from mavtrack.cli import main
 from sim.mavlink.client import VehicleClient
 from sim.mavlink.protocol.modes import CopterMode
+from sim.mavlink.testing import bound_udp_port
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -46,8 +46,7 @@ def test_pushes_to_a_listening_gcs_and_exits_cleanly_on_sigterm(tmp_path):
         proc.send_signal(signal.SIGTERM)
         _, err = proc.communicate(timeout=30)
     finally:
-        if proc.poll() is None:
-            proc.kill()
+        stop(proc)
         client.close()
     assert proc.returncode == 0, err
     assert "mavtrack sim: vehicle 1/1 + target 2/25 (task1" in err
@@ -62,7 +61,10 @@ def test_duration_ends_the_run_and_json_goes_to_stdout():
     proc = sim_process(
         "--udp", "127.0.0.1:9", "--speedup", "max", "--duration", "30", "--json", "-"
     )
-    out, err = proc.communicate(timeout=30)
+    try:
+        out, err = proc.communicate(timeout=30)
+    finally:
+        stop(proc)
     assert proc.returncode == 0, err
     data = json.loads(out)
     assert data["reason"] == "duration reached" and data["sim_time_s"] == 30.0
@@ -104,27 +106,34 @@ def test_speedup_words_and_numbers_pick_the_clock():
             make_clock(bad)
 
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def stop(*procs: subprocess.Popen) -> None:
+    """Kill whatever a failed or timed-out test left running, and reap it."""
+    for proc in procs:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=10)
 
 
 def test_a_plain_pymavlink_script_arms_flies_and_reads_the_target():
+    """The script listens on a port the kernel picks (``udpin:127.0.0.1:0``), read from
+    the process itself, so no other process can take it between pick and bind."""
     script = Path(__file__).resolve().parents[1] / "tools" / "sim_pymavlink_example.py"
-    port = free_udp_port()
     example = subprocess.Popen(
-        [sys.executable, str(script), "--connect", f"udpin:127.0.0.1:{port}", "--fly-s", "5"],
+        [sys.executable, str(script), "--connect", "udpin:127.0.0.1:0", "--fly-s", "5"],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
         text=True,
     )
-    proc = sim_process("--udp", f"127.0.0.1:{port}", "--speedup", "20", "--task", "cv")
+    procs = [example]
     try:
+        port = bound_udp_port(example)
+        proc = sim_process("--udp", f"127.0.0.1:{port}", "--speedup", "20", "--task", "cv")
+        procs.append(proc)
         out, _ = example.communicate(timeout=40)
-    finally:
         proc.send_signal(signal.SIGINT)  # Ctrl-C: a clean summary too
         _, err = proc.communicate(timeout=30)  # a loaded machine is slow to stop
+    finally:
+        stop(*procs)
     assert example.returncode == 0, out
     assert "MAV_CMD_NAV_TAKEOFF: MAV_RESULT_ACCEPTED" in out
     assert "at 50.0 m" in out and "target (system 2)" in out and "8.0 m/s" in out
@@ -146,3 +155,20 @@ def test_task_file_target_start_boot_and_physics_rate(tmp_path):
     assert data["ticks"] == 1000 and data["target"]["steps"] == 10
     assert data["target"]["east_m"] == pytest.approx(150.0)  # 10 s east at 5 m/s
     assert data["target"]["north_m"] == pytest.approx(200.0)
+
+
+def test_bound_udp_port_reads_the_childs_own_port_or_says_it_has_none():
+    child = subprocess.Popen(
+        [sys.executable, "-c", "import socket, sys; s = socket.socket(socket.AF_INET, "
+         "socket.SOCK_DGRAM); s.bind(('127.0.0.1', 0)); print(s.getsockname()[1], flush=True);"
+         " sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert bound_udp_port(child) == int(child.stdout.readline())
+    finally:
+        child.stdin.close()
+        child.wait(timeout=10)
+    quiet = subprocess.Popen([sys.executable, "-c", "pass"])
+    with pytest.raises(RuntimeError, match="exited"):
+        bound_udp_port(quiet)

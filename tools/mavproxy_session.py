@@ -1,11 +1,13 @@
 #!/usr/bin/env python3
 """Drive MAVProxy (from PyPI) headless against ``mavtrack sim`` and print the transcript.
 
-MAVProxy connects with ``--master=udpin:127.0.0.1:PORT``; the simulator pushes to that
-port, as ArduPilot SITL pushes to a GCS. Commands are typed into MAVProxy's stdin only
-after it has seen the vehicle (``--cmd`` would run before the first heartbeat and be
-lost): GUIDED, arm, takeoff 50 m, ``param set GUID_TIMEOUT 10``, one body-frame
-``velocity 5 0 0``, and ``status`` to show mode and position. End of input ends MAVProxy.
+MAVProxy listens with ``--master=udpin:127.0.0.1:0`` (the kernel picks the port, read
+from the process: no port is picked, freed and taken by someone else first); the
+simulator pushes to that port, as ArduPilot SITL pushes to a GCS. Commands are typed
+into MAVProxy's stdin only after it has seen the vehicle (``--cmd`` would run before the
+first heartbeat and be lost): GUIDED, arm, takeoff 50 m, ``param set GUID_TIMEOUT 10``,
+one body-frame ``velocity 5 0 0``, and ``status`` to show mode and position. End of input
+ends MAVProxy.
 
 Every step waits on what MAVProxy prints (an ACK, a parameter, a position and its
 ``time_boot_ms``), never for a fixed wall time, so the simulated time that passes does
@@ -22,7 +24,6 @@ from __future__ import annotations
 import argparse
 import queue
 import re
-import socket
 import subprocess
 import sys
 import tempfile
@@ -30,13 +31,9 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from sim.mavlink.testing import bound_udp_port
+
 _NUMBER = re.compile(r"-?[0-9.]+(e[-+]?[0-9]+)?")
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @dataclass
@@ -82,21 +79,16 @@ class _Lines:
 
 def run_session(speedup: float = 10.0, task: str = "task1", timeout_s: float = 60.0) -> Session:
     """Run the simulator and MAVProxy, type the commands, return the transcript."""
-    port = free_udp_port()
     out = Session()
     with tempfile.TemporaryDirectory() as tmp:
-        sim = subprocess.Popen(
-            [sys.executable, "-m", "mavtrack", "sim", "--udp", f"127.0.0.1:{port}",
-             "--speedup", str(speedup), "--task", task],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=tmp,
-        )  # fmt: skip
         mp = subprocess.Popen(
-            [sys.executable, "-u", "-m", "MAVProxy.mavproxy", f"--master=udpin:127.0.0.1:{port}",
+            [sys.executable, "-u", "-m", "MAVProxy.mavproxy", "--master=udpin:127.0.0.1:0",
              "--nowait", "--no-state", "--default-modules=mode,arm,cmdlong,param,wp,link"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             text=True, cwd=tmp, bufsize=1,
         )  # fmt: skip
         lines = _Lines(mp)
+        sim: subprocess.Popen | None = None
         end = time.monotonic() + timeout_s
 
         def left() -> float:
@@ -122,6 +114,16 @@ def run_session(speedup: float = 10.0, task: str = "task1", timeout_s: float = 6
             time.sleep(min(0.5, 1.0 / speedup))
 
         try:
+            try:  # the port MAVProxy got from the kernel: nothing can take it before the sim
+                port = bound_udp_port(mp, timeout_s=left())
+            except RuntimeError as exc:
+                lines.lines.append(f"--- {exc}")
+                return out
+            sim = subprocess.Popen(
+                [sys.executable, "-m", "mavtrack", "sim", "--udp", f"127.0.0.1:{port}",
+                 "--speedup", str(speedup), "--task", task],
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=tmp,
+            )  # fmt: skip
             if lines.wait_for(r"online system 1", left()) is None:
                 return out
             send("mode GUIDED")
@@ -176,11 +178,13 @@ def run_session(speedup: float = 10.0, task: str = "task1", timeout_s: float = 6
                 mp.wait(timeout=5)
             except subprocess.TimeoutExpired:
                 mp.kill()
-            sim.terminate()  # SIGTERM: the simulator logs its summary and exits
-            try:
-                _, out.sim_log = sim.communicate(timeout=5)
-            except subprocess.TimeoutExpired:
-                sim.kill()
+            if sim is not None:
+                sim.terminate()  # SIGTERM: the simulator logs its summary and exits
+                try:
+                    _, out.sim_log = sim.communicate(timeout=5)
+                except subprocess.TimeoutExpired:
+                    sim.kill()
+                    sim.wait(timeout=5)
             lines.wait_for(r"$^", 0.3)  # collect what is left
             out.transcript = lines.lines
     return out

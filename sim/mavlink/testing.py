@@ -8,7 +8,12 @@ binds port 0 first (so parallel runs never clash) and the simulator pushes to it
 from __future__ import annotations
 
 import math
+import os
+import socket
+import struct
+import subprocess
 import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
@@ -25,6 +30,45 @@ from sim.mavlink.services.heartbeat import TARGET_SYSID
 from sim.mavlink.vehicle import LandedState
 from sim.tasks import Task
 from sim.tracking import observation
+
+
+def bound_udp_port(proc: subprocess.Popen, host: str = "127.0.0.1", timeout_s: float = 20.0) -> int:
+    """The UDP port that the child ``proc`` has bound on ``host`` (IPv4), once it has one.
+
+    For a child process started on ``udpin:HOST:0``, which lets the kernel pick its port:
+    nothing is picked, freed and bound later by the child, the race of a "free port"
+    helper (another process may take the port in between; pymavlink's ``udpin`` sets
+    SO_REUSEADDR, so two of them could even share it). Linux: the child's socket inodes
+    from ``/proc/PID/fd``, their addresses from ``/proc/net/udp``. Raises RuntimeError if
+    the process exits or binds nothing there within ``timeout_s``.
+    """
+    want = f"{struct.unpack('=I', socket.inet_aton(host))[0]:08X}"  # the kernel's byte order
+    deadline = time.monotonic() + timeout_s
+    pid = proc.pid
+    while True:
+        if proc.poll() is not None:
+            raise RuntimeError(f"process {pid} exited ({proc.returncode}) before it bound a port")
+        try:
+            fds = os.listdir(f"/proc/{pid}/fd")
+        except FileNotFoundError:  # exiting: poll() says so next time
+            fds = []
+        inodes = set()
+        for fd in fds:
+            try:
+                link = os.readlink(f"/proc/{pid}/fd/{fd}")
+            except OSError:
+                continue  # closed meanwhile
+            if link.startswith("socket:["):
+                inodes.add(link[8:-1])
+        with open("/proc/net/udp") as table:
+            for row in table.readlines()[1:]:
+                cols = row.split()
+                addr, _, port = cols[1].partition(":")
+                if addr == want and cols[9] in inodes and int(port, 16):
+                    return int(port, 16)
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"process {pid} bound no UDP port on {host} in {timeout_s} s")
+        time.sleep(0.02)
 
 
 class SimThread:
