@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from mavtrack.evaluate import rollout
 from mavtrack.learn.residual_td3 import ResidualConfig, ResidualTrainer, wide_pool
@@ -84,7 +85,12 @@ def test_trainer_runs_starts_at_pursuit_and_writes_policies(tmp_path: Path):
         pool_size=4,
         hidden=(16, 16),
     )
+    torch.set_flush_denormal(False)
+    assert (torch.tensor([1e-39]) * 1.0).item() != 0.0
     tr = ResidualTrainer(cfg)
+    # subnormals flushed, as in mavtrack train: an input reads as 0 (DAZ), a product too (FTZ)
+    assert tr.flush_denormal and (torch.tensor([1e-39]) * 1.0).item() == 0.0
+    assert (torch.tensor([1e-30]) * torch.tensor([1e-10])).item() == 0.0
     first = tr.policy()
     task = resolve_task("train-1")
     np.testing.assert_array_equal(

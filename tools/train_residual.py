@@ -12,9 +12,9 @@ training-task episodes) and ``final.npz`` into ``--out``.
 from __future__ import annotations
 
 import argparse
-import ast
 import json
 
+from mavtrack.learn.config import parse_overrides
 from mavtrack.learn.residual_td3 import ResidualConfig, ResidualTrainer
 
 
@@ -42,15 +42,18 @@ def main(argv: list[str] | None = None) -> int:
         help="residual on within NEAR m of the target, off beyond FAR m (default: always on)",
     )
     ap.add_argument("--init", help="residual .npz to start the actor from")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any other ResidualConfig field, e.g. --set hidden=64,64 --set gate_m=none",
+    )
     args = ap.parse_args(argv)
-    extra = {}
-    for kv in args.set:
-        key, _, value = kv.partition("=")
-        try:
-            extra[key] = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            extra[key] = value
+    try:
+        extra = parse_overrides(ResidualConfig, args.set)
+    except ValueError as exc:
+        ap.error(str(exc))
     cfg = ResidualConfig(
         tasks=tuple(args.task or ("mix",)),
         rounds=args.rounds,

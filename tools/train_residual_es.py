@@ -14,9 +14,9 @@ select.
 from __future__ import annotations
 
 import argparse
-import ast
 import json
 
+from mavtrack.learn.config import parse_overrides
 from mavtrack.learn.residual_es import ESConfig, ESTrainer
 
 
@@ -42,15 +42,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--features", default="rich", choices=("eq4", "rich"))
     ap.add_argument("--init", help="residual .npz to start from (default: pursuit, pi = 0)")
     ap.add_argument("--resume", action="store_true", help="continue the run in --out")
-    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="any other ESConfig field, e.g. --set hidden=64,64 --set gate_m=none",
+    )
     args = ap.parse_args(argv)
-    extra = {}
-    for kv in args.set:
-        key, _, value = kv.partition("=")
-        try:
-            extra[key] = ast.literal_eval(value)
-        except (ValueError, SyntaxError):
-            extra[key] = value
+    try:
+        extra = parse_overrides(ESConfig, args.set)
+    except ValueError as exc:
+        ap.error(str(exc))
     cfg = ESConfig(
         tasks=tuple(args.task or ("mix",)),
         generations=args.generations,

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import re
-import types
 import typing
 from typing import Any, Literal
 
@@ -26,6 +25,9 @@ from mavtrack.learn.config import (
     TrainConfig,
     ddpg_config,
     field_docs,
+    field_type,
+    parse_overrides,
+    value_parser,
 )
 
 RUN_FLAGS_SKIPPED = frozenset({"agent", "tasks"})
@@ -40,44 +42,6 @@ META_ONLY = tuple(
 
 def _flag(name: str) -> str:
     return "--" + name.replace("_", "-")
-
-
-def _base_type(field: dataclasses.Field[Any], owner: type) -> Any:
-    """The field's type without ``| None``."""
-    t = typing.get_type_hints(owner)[field.name]
-    if typing.get_origin(t) in (typing.Union, types.UnionType):
-        t = next(a for a in typing.get_args(t) if a is not type(None))
-    return t
-
-
-def _parse_bool(raw: str) -> bool:
-    if raw.lower() in ("1", "true", "yes", "on"):
-        return True
-    if raw.lower() in ("0", "false", "no", "off"):
-        return False
-    raise ValueError(f"expected a boolean, got {raw!r}")
-
-
-def _parse_ints(raw: str) -> tuple[int, ...]:
-    return tuple(int(x) for x in raw.split(","))
-
-
-def _converter(t: Any) -> Any:
-    """A str -> value parser for a field type (for ``--set`` and typed flags)."""
-    if t is bool:
-        return _parse_bool
-    if typing.get_origin(t) is tuple:
-        return _parse_ints
-    if typing.get_origin(t) is Literal:
-        choices = typing.get_args(t)
-
-        def choose(raw: str) -> str:
-            if raw not in choices:
-                raise ValueError(f"choose from {', '.join(choices)}, got {raw!r}")
-            return raw
-
-        return choose
-    return t
 
 
 def _help(doc: str, default_text: str) -> str:
@@ -107,7 +71,7 @@ def _add_fields(
     for f in dataclasses.fields(owner):
         if f.name not in names:
             continue
-        t = _base_type(f, owner)
+        t = field_type(owner, f.name)[0]
         default = f.default if f.default is not dataclasses.MISSING else None
         ddpg_default = getattr(ddpg, f.name) if ddpg is not None else None
         kwargs: dict[str, Any] = {
@@ -120,7 +84,7 @@ def _add_fields(
         elif typing.get_origin(t) is Literal:
             kwargs["choices"] = typing.get_args(t)
         elif typing.get_origin(t) is tuple:
-            kwargs.update(type=_parse_ints, metavar="N,N")
+            kwargs.update(type=value_parser(t), metavar="N,N")
         else:
             kwargs["type"] = t
         group.add_argument(_flag(f.name), **kwargs)
@@ -129,20 +93,10 @@ def _add_fields(
 def agent_overrides(algo: str, pairs: list[str]) -> dict[str, Any]:
     """``KEY=VALUE`` pairs as typed overrides of the algorithm's config dataclass."""
     cls = MetaTD3Config if algo == "meta-td3" else TD3Config
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    out: dict[str, Any] = {}
-    for pair in pairs:
-        key, sep, raw = pair.partition("=")
-        key = key.strip().replace("-", "_")
-        if not sep:
-            raise CLIError(f"--set wants KEY=VALUE, got {pair!r}")
-        if key not in fields:
-            raise CLIError(f"unknown {algo} option {key!r}; options: {', '.join(fields)}")
-        try:
-            out[key] = _converter(_base_type(fields[key], cls))(raw)
-        except ValueError as exc:
-            raise CLIError(f"--set {key}: {exc}") from None
-    return out
+    try:
+        return parse_overrides(cls, pairs, f"{algo} option")
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
 
 
 def _saved_run(out: str) -> dict[str, Any]:

@@ -11,6 +11,9 @@ from __future__ import annotations
 import ast
 import dataclasses
 import inspect
+import types
+import typing
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field, replace
 from functools import cache
 from typing import Any, Literal
@@ -197,3 +200,72 @@ def field_docs(cls: type) -> dict[str, str]:
             ):
                 docs[node.target.id] = inspect.cleandoc(nxt.value.value)
     return docs
+
+
+def field_type(cls: type, name: str) -> tuple[Any, bool]:
+    """The type of dataclass field ``name`` of ``cls`` without ``| None``, and whether
+    ``None`` is allowed."""
+    t = typing.get_type_hints(cls)[name]
+    if typing.get_origin(t) in (typing.Union, types.UnionType):
+        args = typing.get_args(t)
+        return next(a for a in args if a is not type(None)), type(None) in args
+    return t, False
+
+
+def parse_bool(raw: str) -> bool:
+    if raw.strip().lower() in ("1", "true", "yes", "on"):
+        return True
+    if raw.strip().lower() in ("0", "false", "no", "off"):
+        return False
+    raise ValueError(f"expected a boolean, got {raw!r}")
+
+
+def value_parser(t: Any) -> Callable[[str], Any]:
+    """A str -> value parser for a field type: bool words, a ``Literal``'s choices, a
+    tuple as ``A,B`` (or ``(A, B)``), else the type itself (int, float, str)."""
+    if t is bool:
+        return parse_bool
+    origin, args = typing.get_origin(t), typing.get_args(t)
+    if origin is Literal:
+
+        def choose(raw: str) -> Any:
+            if raw not in args:
+                raise ValueError(f"choose from {', '.join(map(str, args))}, got {raw!r}")
+            return raw
+
+        return choose
+    if origin is tuple:
+        each = [value_parser(a) for a in args if a is not Ellipsis]
+        fixed = Ellipsis not in args
+
+        def parse_tuple(raw: str) -> tuple:
+            items = [x.strip() for x in raw.strip().strip("()[]").split(",") if x.strip()]
+            if fixed and len(items) != len(each):
+                raise ValueError(f"expected {len(each)} comma-separated values, got {raw!r}")
+            return tuple((each[i] if fixed else each[0])(x) for i, x in enumerate(items))
+
+        return parse_tuple
+    if t in (int, float, str):
+        return t
+    raise ValueError(f"a {t} cannot be given as KEY=VALUE")
+
+
+def parse_overrides(cls: type, pairs: Iterable[str], what: str = "option") -> dict[str, Any]:
+    """``KEY=VALUE`` pairs (the ``--set`` flags of ``mavtrack train`` and the residual
+    trainers) as typed values for the fields of the dataclass ``cls``; ``none`` sets an
+    optional field to None. Raises ValueError naming the pair and the reason."""
+    fields = [f.name for f in dataclasses.fields(cls)]
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep:
+            raise ValueError(f"--set wants KEY=VALUE, got {pair!r}")
+        if key not in fields:
+            raise ValueError(f"unknown {what} {key!r}; options: {', '.join(fields)}")
+        t, optional = field_type(cls, key)
+        try:
+            out[key] = None if optional and raw.strip().lower() == "none" else value_parser(t)(raw)
+        except ValueError as exc:
+            raise ValueError(f"--set {key}: {exc}") from None
+    return out

@@ -246,6 +246,10 @@ class ResidualTrainer:
         self.out = Path(c.out)
         if (self.out / "metrics.csv").exists():
             raise ValueError(f"{self.out} already holds a run; choose another output folder")
+        # Subnormals flushed to zero before torch starts its threads, as mavtrack train
+        # does (mavtrack.learn.train.Trainer): the critic's falling loss otherwise drives
+        # gradient products into subnormals, which x86 handles in microcode.
+        self.flush_denormal = torch.set_flush_denormal(True)
         torch.set_num_threads(max(1, c.threads))
         src = load_residual(c.init) if c.init else None
         if src is not None:  # fine-tuning: the policy's form comes from the file
