@@ -304,7 +304,7 @@ def plan(
     rng = np.random.default_rng(c.seed)
     n_ep = len(seeds)
     # Stage 1: pursuit, the first incumbent, and the target's path.
-    ref = rollout(PursuitPolicy(), task, list(seeds), steps, rp)
+    ref = rollout(PursuitPolicy.for_task(task), task, list(seeds), steps, rp)
     best_actions = ref.actions.astype(np.float64)  # (T, S, 2)
     best_ret = ref.rewards.sum(axis=0)
     pursuit_ret = best_ret.copy()

@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
 from sim.tracking import ObservationScales
+
+if TYPE_CHECKING:
+    from sim.tasks import Task
 
 
 @runtime_checkable
@@ -143,10 +146,11 @@ def policy_scales(policy: Policy) -> ObservationScales:
     return scales if isinstance(scales, ObservationScales) else ObservationScales()
 
 
-def load_policy(spec: str, seed: int | None = None) -> Policy:
+def load_policy(spec: str, seed: int | None = None, task: Task | None = None) -> Policy:
     """A policy from a built-in name, a shipped policy's name, or a file.
 
-    - ``pursuit``, ``random``, ``hold``: the built-ins;
+    - ``pursuit``, ``random``, ``hold``: the built-ins; pursuit takes ``task``'s UAV limits
+      (a task file may set its own ``[uav_limits]``), or the paper's without a task;
     - a path to a ``.npz`` policy (:mod:`mavtrack.npz_policy`; torch is not imported), or
       to a residual policy ``.npz`` (:mod:`mavtrack.residual`, also torch-free);
     - a path to a training checkpoint or ``policy.pt`` (needs torch); ``FILE#K`` picks
@@ -162,7 +166,7 @@ def load_policy(spec: str, seed: int | None = None) -> Policy:
     if spec == "pursuit":
         from mavtrack.pursuit import PursuitPolicy
 
-        return PursuitPolicy()
+        return PursuitPolicy() if task is None else PursuitPolicy.for_task(task)
     if spec == "random":
         return RandomPolicy(seed)
     if spec == "hold":

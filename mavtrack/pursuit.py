@@ -19,11 +19,15 @@ Per step, for every episode in the batch:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sim.dynamics import UAV_LIMITS, Limits, wrap_angle
 from sim.tracking import ObservationScales, unnormalise_observation
+
+if TYPE_CHECKING:
+    from sim.tasks import Task
 
 
 @dataclass(frozen=True)
@@ -66,6 +70,13 @@ class PursuitPolicy:
         self.scales = scales
         self._prev_target: np.ndarray | None = None
         self._vel: np.ndarray | None = None
+
+    @classmethod
+    def for_task(cls, task: Task, params: PursuitParams = PursuitParams()) -> PursuitPolicy:
+        """Pursuit with ``task``'s UAV limits: its Eq. 1 bounds and decision period, and the
+        speed scale of the Eq. 4 observation the env builds for that task."""
+        lim = task.uav_limits
+        return cls(params, limits=lim, scales=ObservationScales(limits=lim))
 
     def reset(self, num_envs: int = 1) -> None:
         """Forget the target-velocity estimate (call at every episode start)."""

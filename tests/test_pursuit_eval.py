@@ -121,3 +121,52 @@ def test_eval_records_a_real_rrd(tmp_path):
     rerun_cli = [sys.executable, "-m", "rerun", "rrd", "verify", str(path)]
     done = subprocess.run(rerun_cli, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
+
+
+SLOW_UAV_TASK = """
+name = "slow-uav"
+seed = 1000000000
+[uav]
+x = 500.0
+y = 1300.0
+speed = 5.0
+[target]
+x = 1000.0
+y = 1000.0
+heading_deg = 0
+speed = 4.0
+[motion]
+model = "constant_velocity"
+[uav_limits]
+speed_max = 10.0
+accel_max = 1.0
+turn_rate_max = 0.5
+"""
+
+
+def test_pursuit_takes_the_tasks_uav_limits(tmp_path, capsys):
+    """A task file with its own [uav_limits]: ``load_policy("pursuit", task=...)`` (and so
+    ``mavtrack eval`` and ``fly --sim``) reads the Eq. 4 speed and scales its Eq. 5 action
+    with the task's limits. The paper's limits (speed 20, turn 3) there misread the speed
+    by 2x and command a sixth of the turn they mean: the UAV never captures (d < 100 m)
+    in 200 steps, where with the task's it does by step ~50."""
+    from mavtrack.policy import policy_scales
+    from sim.tasks import resolve_task
+    from sim.tracking import ObservationScales
+
+    path = tmp_path / "slow.toml"
+    path.write_text(SLOW_UAV_TASK)
+    task = resolve_task(str(path))
+    pol = load_policy("pursuit", task=task)
+    assert pol.limits == task.uav_limits != PursuitPolicy().limits
+    assert policy_scales(pol) == ObservationScales(limits=task.uav_limits)
+    assert load_policy("pursuit").limits == PursuitPolicy().limits  # no task: the paper's
+
+    assert main(["eval", "--task", str(path), "--policy", "pursuit", "--episodes", "3",
+                 "--steps", "200", "--json"]) == 0  # fmt: skip
+    cli = json.loads(capsys.readouterr().out)
+    own = evaluate(PursuitPolicy.for_task(task), task, episodes=3, steps=200).summary
+    paper = evaluate(PursuitPolicy(), task, episodes=3, steps=200).summary
+    assert cli["mean_return"] == own["mean_return"]
+    assert own["capture_rate"] == 1.0 and own["capture_step"] < 100
+    assert paper["capture_rate"] == 0.0 and own["mean_return"] > paper["mean_return"] + 200

@@ -50,7 +50,7 @@ def measure(task_name: str, seeds: list[int], policies: list[str], config: Plann
     rows: dict[str, dict] = {}
     splits: dict[str, dict] = {}
     for spec in ["pursuit", *policies]:
-        ro = rollout(load_policy(spec), task, seeds)
+        ro = rollout(load_policy(spec, task=task), task, seeds)
         rows[spec] = {"returns": ro.rewards.sum(axis=0).tolist()}
         splits[spec] = {k: float(v.mean()) for k, v in loss_split(ro).items()}
     splits["ceiling"] = {

@@ -25,8 +25,8 @@ from sim.tasks import TEST_TASKS, resolve_task
 
 def compare(spec: str, task: str, seeds: list[int]) -> dict:
     t = resolve_task(task)
-    mine = rollout(load_policy(spec), t, seeds).rewards.sum(axis=0)
-    base = rollout(load_policy("pursuit"), t, seeds).rewards.sum(axis=0)
+    mine = rollout(load_policy(spec, task=t), t, seeds).rewards.sum(axis=0)
+    base = rollout(load_policy("pursuit", task=t), t, seeds).rewards.sum(axis=0)
     diff = mine - base
     return {
         "task": task,

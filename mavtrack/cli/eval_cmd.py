@@ -129,13 +129,17 @@ def run(args: argparse.Namespace) -> int:
                 f"[bold yellow]warning:[/] {task.name}: seeds {first}-{first + args.episodes - 1}"
                 " are training-range seeds; these numbers may replay training episodes"
             )
-    policies: dict[str, Policy] = {}
+    # One policy per name and UAV limits: pursuit takes the task's (a task file may set
+    # its own [uav_limits]); tasks of the same limits share one, as they always did.
+    policies: dict[tuple[str, object], Policy] = {}
     try:
         names = {
             t.name: default_policy(t.name) if args.policy == AUTO else args.policy for t in tasks
         }
-        for name in dict.fromkeys(names.values()):
-            policies[name] = load_policy(name, seed=args.seed)
+        for t in tasks:
+            key = (names[t.name], t.uav_limits)
+            if key not in policies:
+                policies[key] = load_policy(names[t.name], seed=args.seed, task=t)
     except (ValueError, OSError) as exc:
         raise CLIError(str(exc)) from None
     if args.record and not args.record.endswith(".rrd"):
@@ -153,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     recorded: list[str] = []
     for task in tasks:
         res = evaluate(
-            policies[names[task.name]],
+            policies[(names[task.name], task.uav_limits)],
             task,
             args.episodes,
             args.seed,

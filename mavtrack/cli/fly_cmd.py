@@ -511,12 +511,16 @@ def _run(args: argparse.Namespace) -> int:
     from mavtrack.fly.report import flight_dict, metrics_table, summary_dict
     from mavtrack.link import connection_string
     from mavtrack.policy import AUTO, default_policy, load_policy
+    from sim.tasks import resolve_task
 
     _validate(args)
     try:
-        if args.policy == AUTO:  # a real vehicle's target motion is unknown: pursuit
-            args.policy = default_policy(args.task if args.sim else None)
-        policy = load_policy(args.policy)
+        # the sim's task (pursuit takes its UAV limits); a real vehicle's target motion is
+        # unknown: pursuit with the paper's limits
+        task = resolve_task(args.task) if args.sim else None
+        if args.policy == AUTO:
+            args.policy = default_policy(task.name if task is not None else None)
+        policy = load_policy(args.policy, task=task)
     except (ValueError, OSError) as exc:
         raise CLIError(str(exc)) from None
     config = build_config(args, policy)

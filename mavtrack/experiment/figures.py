@@ -43,6 +43,7 @@ def make_figures(exp: str | Path, out: str | Path, window: int = 10) -> list[Pat
     from mavtrack.evaluate import evaluate
     from mavtrack.policy import load_policy
     from mavtrack.recording import record_eval
+    from sim.tasks import resolve_task
 
     exp, out = Path(exp), Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -82,7 +83,8 @@ def make_figures(exp: str | Path, out: str | Path, window: int = 10) -> list[Pat
                            keep_rollout=True)  # fmt: skip
             written.append(record_eval(out / f"best_{task}.rrd", res))
             runs.append((ARM_NAMES[best["arm"]], COLORS[best["arm"]], res.rollout))
-        base = evaluate(load_policy("pursuit"), task, episodes=1, seed=seed, keep_rollout=True)
+        pursuit = load_policy("pursuit", task=resolve_task(task))
+        base = evaluate(pursuit, task, episodes=1, seed=seed, keep_rollout=True)
         runs.append(("pursuit", COLORS["pursuit"], base.rollout))
         fig, ax = plt.subplots(figsize=(5.2, 5.2), dpi=110)
         for i, (name, color, ro) in enumerate(runs):

@@ -133,6 +133,7 @@ def run_job(job: Job, root: str, spec: ExperimentSpec, _dep: Any = None) -> list
     from mavtrack.learn.train import TrainConfig, Trainer
     from mavtrack.policy import load_policy
     from sim.seeds import EVAL_SEED_START
+    from sim.tasks import resolve_task
 
     torch.set_num_threads(1)
     base = Path(root)
@@ -172,7 +173,7 @@ def run_job(job: Job, root: str, spec: ExperimentSpec, _dep: Any = None) -> list
     rows: list[dict[str, Any]] = []
     for m, (pspec, arm) in enumerate(policies):
         for task in job.eval_tasks:
-            policy = load_policy(pspec)
+            policy = load_policy(pspec, task=resolve_task(task))
             res = evaluate(policy, task, episodes=spec.eval_episodes, seed=EVAL_SEED_START)
             rows.append(
                 {

@@ -142,7 +142,7 @@ def validation_gains(
         mine = rollout(policy, task, seeds, max_steps).rewards.sum(axis=0)
         base = None if baseline is None else baseline.get(k)
         if base is None:
-            base = rollout(PursuitPolicy(), task, seeds, max_steps).rewards.sum(axis=0)
+            base = rollout(PursuitPolicy.for_task(task), task, seeds, max_steps).rewards.sum(axis=0)
             if baseline is not None:
                 baseline[k] = base
         gains.append(float(np.mean(mine - base)))
