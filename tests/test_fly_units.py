@@ -192,3 +192,25 @@ def test_user_errors_exit_2(args, message, capsys):
 
     assert main(["fly", *args]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_fly_help_names_the_default_policies_from_defaults_toml(tmp_path, monkeypatch, capsys):
+    """The ``--policy auto`` sentence of ``fly --help`` is read from policies/defaults.toml."""
+    from mavtrack.cli import build_parser
+    from mavtrack.policy import POLICIES_ENV, default_policies
+
+    def fly_help() -> str:
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(["fly", "--help"])
+        return " ".join(capsys.readouterr().out.split())
+
+    default, tasks = default_policies()
+    text = fly_help()
+    assert tasks and f"The default policy is {default}, except" in text
+    for task, name in tasks.items():
+        assert task in text and name in text
+    (tmp_path / "defaults.toml").write_text('default = "hold"\n[tasks]\nzig = "x"\nzag = "x"\n')
+    monkeypatch.setenv(POLICIES_ENV, str(tmp_path))
+    assert "(policies/defaults.toml: zig, zag: x)" in fly_help()
+    (tmp_path / "defaults.toml").write_text("default = [")
+    assert "the one policies/defaults.toml names for the task" in fly_help()  # still a help
