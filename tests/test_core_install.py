@@ -1,7 +1,8 @@
 """A companion computer's install: the core dependencies alone, and it flies.
 
 A fresh venv (``--without-pip``: the running pip installs into it with ``--python``, which
-saves bootstrapping a pip) gets ``pip install`` of a copy of the project, no extras, with
+saves bootstrapping a pip) gets ``pip install`` of a copy of the project (its wheel built
+by this environment's setuptools where it can, saving pip's build venv), no extras, with
 the core dependencies (and theirs) pinned to the versions this environment runs, so pip
 finds them in its cache or the index and resolves nothing new. There torch, gymnasium and
 rerun-sdk are not installed; ``mavtrack fly --sim --policy policies/residual-es.npz
@@ -16,6 +17,7 @@ about half of it pip, half the flight (a ``fly --sim`` start and takeoff take ~8
 from __future__ import annotations
 
 import importlib.metadata
+import importlib.util
 import json
 import os
 import re
@@ -95,6 +97,18 @@ def _copy_project(dest: Path) -> Path:
     return dest
 
 
+def _can_build_here() -> bool:
+    """Whether this environment's setuptools builds the wheel alone (pyproject.toml wants
+    setuptools >= 68 and wheel; from 70.1 setuptools has bdist_wheel itself)."""
+    try:
+        version = importlib.metadata.version("setuptools")
+    except importlib.metadata.PackageNotFoundError:
+        return False
+    major, minor = (int(x) for x in re.findall(r"\d+", version)[:2])
+    has_wheel = importlib.util.find_spec("wheel") is not None
+    return (major, minor) >= (70, 1) or ((major, minor) >= (68, 0) and has_wheel)
+
+
 def _size_mb(root: Path) -> float:
     total = 0
     for dirpath, _, files in os.walk(root):
@@ -112,9 +126,18 @@ def test_the_core_install_flies_without_torch_gymnasium_or_rerun(tmp_path, capsy
     venv.EnvBuilder(with_pip=False, symlinks=os.name != "nt").create(root)
     python = root / "bin" / "python"
     src = _copy_project(tmp_path / "src")
+    pip = [sys.executable, "-m", "pip"]
+    if _can_build_here():  # the wheel from this environment's setuptools: no build venv
+        built = subprocess.run(
+            [*pip, "wheel", "-q", "--no-deps", "--no-build-isolation", "-w", str(tmp_path / "w"),
+             str(src)],
+            capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120,
+        )  # fmt: skip
+        assert built.returncode == 0, built.stderr[-3000:]
+        src = next((tmp_path / "w").glob("mavtrack-*.whl"))
     install = subprocess.run(
-        [sys.executable, "-m", "pip", "--python", str(python), "install", "--no-compile",
-         "-q", "-c", str(_pins(tmp_path / "pins.txt")), str(src)],
+        [*pip, "--python", str(python), "install", "--no-compile", "-q",
+         "-c", str(_pins(tmp_path / "pins.txt")), str(src)],
         capture_output=True, text=True, env=env, cwd=tmp_path, timeout=240,
     )  # fmt: skip
     assert install.returncode == 0, install.stdout[-3000:] + install.stderr[-3000:]
