@@ -30,14 +30,6 @@ HEARTBEAT, SETPOINT, COMMAND_LONG, COMMAND_ACK = 0, 84, 76, 77
 STAMPED = {GPI, ATTITUDE, LPN}
 
 
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def header(data: bytes) -> tuple[int, int, int, bytes] | None:
     """(sysid, compid, msgid, payload) of a one-frame MAVLink 2 datagram."""
     if len(data) < 12 or data[0] != 0xFD:
