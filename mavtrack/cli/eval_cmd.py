@@ -4,18 +4,21 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.table import Table
 
 from mavtrack.cli import CLIError
-from mavtrack.env import EPISODE_STEPS
-from mavtrack.evaluate import EvalResult, evaluate
+from mavtrack.extras import require_extra
 from mavtrack.metrics import json_safe
 from mavtrack.policy import AUTO, BUILTIN_POLICIES, Policy, default_policy, load_policy
 from sim.seeds import SeedRangeError, check_eval_seeds
 from sim.tasks import TaskFileError, resolve_task
-from sim.tracking import RewardParams
+from sim.tracking import EPISODE_STEPS, RewardParams
+
+if TYPE_CHECKING:
+    from mavtrack.evaluate import EvalResult
 
 JSON_KEYS = (
     "mean_return",
@@ -100,6 +103,12 @@ def _row(value: object, digits: int = 2) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    require_extra("train", "mavtrack eval", ("gymnasium",))  # the env; torch for .pt files
+    if args.record or args.spawn or args.connect:
+        flag = "--record" if args.record else "--spawn" if args.spawn else "--connect"
+        require_extra("record", f"mavtrack eval {flag}")
+    from mavtrack.evaluate import evaluate
+
     if args.episodes < 1:
         raise CLIError("--episodes must be >= 1")
     if args.steps < 1:
@@ -120,13 +129,17 @@ def run(args: argparse.Namespace) -> int:
                 f"[bold yellow]warning:[/] {task.name}: seeds {first}-{first + args.episodes - 1}"
                 " are training-range seeds; these numbers may replay training episodes"
             )
-    policies: dict[str, Policy] = {}
+    # One policy per name and UAV limits: pursuit takes the task's (a task file may set
+    # its own [uav_limits]); tasks of the same limits share one, as they always did.
+    policies: dict[tuple[str, object], Policy] = {}
     try:
         names = {
             t.name: default_policy(t.name) if args.policy == AUTO else args.policy for t in tasks
         }
-        for name in dict.fromkeys(names.values()):
-            policies[name] = load_policy(name, seed=args.seed)
+        for t in tasks:
+            key = (names[t.name], t.uav_limits)
+            if key not in policies:
+                policies[key] = load_policy(names[t.name], seed=args.seed, task=t)
     except (ValueError, OSError) as exc:
         raise CLIError(str(exc)) from None
     if args.record and not args.record.endswith(".rrd"):
@@ -144,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     recorded: list[str] = []
     for task in tasks:
         res = evaluate(
-            policies[names[task.name]],
+            policies[(names[task.name], task.uav_limits)],
             task,
             args.episodes,
             args.seed,

@@ -142,7 +142,7 @@ def validation_gains(
         mine = rollout(policy, task, seeds, max_steps).rewards.sum(axis=0)
         base = None if baseline is None else baseline.get(k)
         if base is None:
-            base = rollout(PursuitPolicy(), task, seeds, max_steps).rewards.sum(axis=0)
+            base = rollout(PursuitPolicy.for_task(task), task, seeds, max_steps).rewards.sum(axis=0)
             if baseline is not None:
                 baseline[k] = base
         gains.append(float(np.mean(mine - base)))
@@ -246,6 +246,10 @@ class ResidualTrainer:
         self.out = Path(c.out)
         if (self.out / "metrics.csv").exists():
             raise ValueError(f"{self.out} already holds a run; choose another output folder")
+        # Subnormals flushed to zero before torch starts its threads, as mavtrack train
+        # does (mavtrack.learn.train.Trainer): the critic's falling loss otherwise drives
+        # gradient products into subnormals, which x86 handles in microcode.
+        self.flush_denormal = torch.set_flush_denormal(True)
         torch.set_num_threads(max(1, c.threads))
         src = load_residual(c.init) if c.init else None
         if src is not None:  # fine-tuning: the policy's form comes from the file
