@@ -96,7 +96,10 @@ class PlanResult:
 
 
 def return_bound(
-    task: Task, path: np.ndarray, reward_params: RewardParams | None = None
+    task: Task,
+    path: np.ndarray,
+    reward_params: RewardParams | None = None,
+    uav0: np.ndarray | None = None,
 ) -> np.ndarray:
     """An upper bound ``(S,)`` on any policy's return, valid where the target's path
     ``path`` ``(S, T + 1, 2)`` does not depend on the UAV (not ``evasive``).
@@ -105,17 +108,20 @@ def return_bound(
     v_max) dt from where it began, whatever it steers (turn limits only shrink that). So
     d_t >= g_t = |p_target(t) - p_uav(0)| - reach(t), and each step earns at most
     r_e(g_t) - delta g_t / d_max (psi term >= 0): r where g_t < D, 0 out to L, p beyond.
+    ``uav0`` ``(S, 4)``: each episode's UAV start (default: the task's nominal start).
     """
     rp = reward_params or RewardParams()
     lim = task.uav_limits
-    uav0 = task.uav.state()
     steps = path.shape[1] - 1
+    u0 = np.broadcast_to(task.uav.state() if uav0 is None else uav0, (path.shape[0], 4))
     speeds = np.clip(
-        uav0[SPEED] + lim.accel_max * lim.dt * np.arange(1, steps + 1), 0, lim.speed_max
+        u0[:, SPEED, None] + lim.accel_max * lim.dt * np.arange(1, steps + 1)[None, :],
+        0,
+        lim.speed_max,
     )
-    reach = np.cumsum(speeds) * lim.dt  # (T,)
-    far = np.hypot(path[:, 1:, 0] - uav0[X], path[:, 1:, 1] - uav0[Y])  # (S, T)
-    g = np.maximum(far - reach[None, :], 0.0)
+    reach = np.cumsum(speeds, axis=1) * lim.dt  # (S, T)
+    far = np.hypot(path[:, 1:, 0] - u0[:, X, None], path[:, 1:, 1] - u0[:, Y, None])  # (S, T)
+    g = np.maximum(far - reach, 0.0)
     r_e = np.where(
         g < rp.capture_radius_m,
         rp.r_capture,
@@ -133,10 +139,11 @@ class _State:
     target: np.ndarray
     t: np.ndarray
     psi: np.ndarray
+    clock0: np.ndarray
 
 
 def _snapshot(w: TrackingWorld) -> _State:
-    return _State(w.uav.copy(), w.target.copy(), w.t.copy(), w.psi.copy())
+    return _State(w.uav.copy(), w.target.copy(), w.t.copy(), w.psi.copy(), w.clock0.copy())
 
 
 def _load(w: TrackingWorld, s: _State, copies: int) -> None:
@@ -144,6 +151,7 @@ def _load(w: TrackingWorld, s: _State, copies: int) -> None:
     w.target = np.repeat(s.target, copies, axis=0)
     w.t = np.repeat(s.t, copies, axis=0)
     w.psi = np.repeat(s.psi, copies, axis=0)
+    w.clock0 = np.repeat(s.clock0, copies, axis=0)
 
 
 def _replicate(task: Task, base: TrackingWorld, copies: int) -> TrackingWorld:
@@ -367,7 +375,7 @@ def plan(
                 mean = elite.mean(axis=2)
                 std = np.maximum(elite.std(axis=2), 0.02)
             # Advance the start state along the incumbent.
-            base_state = _State(start.uav, start.target, start.t, start.psi)
+            base_state = _State(start.uav, start.target, start.t, start.psi, start.clock0)
             _load(base, base_state, 1)
             for a in best_actions[t0 : t0 + c.stride]:
                 prefix += _step(base, _as_env_action(a))
@@ -390,5 +398,7 @@ def plan(
         planned=best_ret,
         actions=best_actions,
         gains=best_gains,
-        bound=None if task.motion.name in REACTIVE_MODELS else return_bound(task, path, rp),
+        bound=(
+            None if task.motion.name in REACTIVE_MODELS else return_bound(task, path, rp, start.uav)
+        ),
     )

@@ -99,9 +99,10 @@ def motion_signature(
 ) -> MotionSignature:
     """Simulate ``task``'s target alone and measure its :class:`MotionSignature`."""
     rng = np.random.default_rng(seed)
-    starts = [task.initial_states(rng) for _ in range(episodes)]
-    uav = np.stack([u for u, _ in starts])
-    target = np.stack([t for _, t in starts])
+    starts = [task.draw_start(rng) for _ in range(episodes)]
+    uav = np.stack([u for u, _, _ in starts])
+    target = np.stack([t for _, t, _ in starts])
+    clock0 = np.array([c for _, _, c in starts])
     origin = target[:, :2].copy()
     k = task.motion.noise_dim
     noise = rng.standard_normal((steps, episodes, k)) if k else np.zeros((steps, episodes, 0))
@@ -110,7 +111,7 @@ def motion_signature(
     speed = np.empty((steps, episodes))
     heading[0] = target[:, HEADING]
     for t in range(steps):
-        omega, accel = task.motion.controls(t * dt, target, uav, noise[t], dt)
+        omega, accel = task.motion.controls((t + clock0) * dt, target, uav, noise[t], dt)
         target = kinematics_step(target, omega, accel, task.target_limits)
         heading[t + 1], speed[t] = target[:, HEADING], target[:, SPEED]
     unit = np.exp(1j * heading)

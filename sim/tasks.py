@@ -15,7 +15,15 @@ from typing import Any
 
 import numpy as np
 
-from sim.dynamics import TARGET_LIMITS, UAV_LIMITS, Limits, make_state
+from sim.dynamics import (
+    HEADING,
+    TARGET_LIMITS,
+    UAV_LIMITS,
+    Limits,
+    kinematics_step,
+    make_state,
+    wrap_angle,
+)
 from sim.seeds import EVAL_SEED_START
 from sim.targets import MotionModel, PaperRandom, make_motion
 
@@ -54,17 +62,78 @@ class Task:
     start_jitter_m: float = 0.0
     """If > 0, each reset shifts the target's start by a uniform offset in
     [-jitter, jitter]^2 drawn from the episode's generator."""
+    uav_start_jitter_m: float = 0.0
+    """If > 0, each reset shifts the UAV's start by a uniform offset in [-j, j]^2."""
+    uav_heading_jitter_deg: float = 0.0
+    """If > 0, each reset turns the UAV's start heading by a uniform offset in [-h, h]."""
+    target_phase_steps: int = 0
+    """If > 0, each episode starts the target k ~ U{0, ..., k_max - 1} decision steps into
+    its own motion: its state is rolled on from the nominal start for k steps (with the UAV
+    at its start) and the motion's clock starts at k dt. For a circle that is the point on
+    the circle, for a weave the phase of its sinusoid, for a straight line the point on
+    the line. Only for noise-free, non-reactive motion (the roll-on draws no noise)."""
+
+    def __post_init__(self) -> None:
+        if self.target_phase_steps and self.motion.noise_dim:
+            raise ValueError(
+                f"task {self.name!r}: target_phase_steps needs a noise-free motion model, "
+                f"{self.motion.name!r} draws noise"
+            )
+        if self.target_phase_steps < 0 or self.uav_start_jitter_m < 0:
+            raise ValueError("target_phase_steps and uav_start_jitter_m must be >= 0")
+        if not 0 <= self.uav_heading_jitter_deg <= 180:
+            raise ValueError("uav_heading_jitter_deg must be in [0, 180]")
+
+    @property
+    def varies_start(self) -> bool:
+        """True if the start (not just the target's noise) differs from seed to seed."""
+        return bool(
+            self.start_jitter_m
+            or self.uav_start_jitter_m
+            or self.uav_heading_jitter_deg
+            or self.target_phase_steps
+        )
+
+    def draw_start(
+        self, rng: np.random.Generator | None = None
+    ) -> tuple[np.ndarray, np.ndarray, int]:
+        """(uav_state, target_state, clock0): the episode's start and the step its target's
+        motion clock starts at. Draws, in order and only where set: the target's
+        offset, the UAV's offset, the UAV's heading, the target's phase; the target's
+        noise comes after (``sim.world``)."""
+        uav, target = self.uav.state(), self.target.state()
+        if self.varies_start and rng is None:
+            raise ValueError(f"task {self.name!r} varies its start per seed: it needs a generator")
+        if self.start_jitter_m > 0:
+            target[:2] += rng.uniform(-self.start_jitter_m, self.start_jitter_m, size=2)
+        if self.uav_start_jitter_m > 0:
+            uav[:2] += rng.uniform(-self.uav_start_jitter_m, self.uav_start_jitter_m, size=2)
+        if self.uav_heading_jitter_deg > 0:
+            h = math.radians(self.uav_heading_jitter_deg)
+            uav[HEADING] = wrap_angle(uav[HEADING] + rng.uniform(-h, h))
+        clock0 = 0
+        if self.target_phase_steps > 0:
+            clock0 = int(rng.integers(0, self.target_phase_steps))
+            target = self.roll_target(target, uav, clock0)
+        return uav, target, clock0
+
+    def roll_target(self, target: np.ndarray, uav: np.ndarray, steps: int) -> np.ndarray:
+        """The target moved ``steps`` decision steps along its (noise-free) motion."""
+        dt = self.target_limits.dt
+        x = target.reshape(1, -1).copy()
+        u = uav.reshape(1, -1)
+        empty = np.zeros((1, 0))
+        for k in range(steps):
+            omega, n = self.motion.controls(k * dt, x, u, empty, dt)
+            x = kinematics_step(x, omega, n, self.target_limits)
+        return x[0]
 
     def initial_states(
         self, rng: np.random.Generator | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(uav_state, target_state), each shape (4,)."""
-        target = self.target.state()
-        if self.start_jitter_m > 0:
-            if rng is None:
-                raise ValueError("a task with start_jitter_m needs a generator")
-            target[:2] += rng.uniform(-self.start_jitter_m, self.start_jitter_m, size=2)
-        return self.uav.state(), target
+        """(uav_state, target_state), each shape (4,) (:meth:`draw_start` without the clock)."""
+        uav, target, _ = self.draw_start(rng)
+        return uav, target
 
     def to_toml_dict(self) -> dict[str, Any]:
         """The task as a TOML-ready dict (the inverse of :func:`task_from_dict`)."""
@@ -80,6 +149,9 @@ class Task:
             "description": self.description,
             "seed": self.seed,
             "start_jitter_m": self.start_jitter_m,
+            "uav_start_jitter_m": self.uav_start_jitter_m,
+            "uav_heading_jitter_deg": self.uav_heading_jitter_deg,
+            "target_phase_steps": self.target_phase_steps,
             "uav": body(self.uav),
             "target": body(self.target),
             "motion": self.motion.params(),
@@ -93,6 +165,9 @@ class Task:
 _TRAIN_UAV = BodyStart(0.0, -100.0, 0.0, 4.0)
 _TRAIN_TARGET = BodyStart(100.0, 100.0, 0.0, 3.0)
 
+
+UAV_START_JITTER_M: float = 100.0
+"""Half-width of the UAV's start offset on the noise-free held-out families, m."""
 
 TRAIN_TURN_SIGMAS: tuple[float, ...] = (1.5, 2.0, 2.5, 3.75, 8.0)
 """Turn-rate sigma (rad/s) of the meta-training modes train-1 ... train-5."""
@@ -148,30 +223,43 @@ def _builtin_tasks() -> dict[str, Task]:
     uav = BodyStart(0.0, -300.0, 0.0, 4.0)
     tgt = BodyStart(1000.0, 800.0, math.radians(45.0), 6.0)
     fast = Limits(speed_max=15.0, accel_max=1.0, turn_rate_max=1.0)
+    # The noise-free families vary their start per seed (docs/tasks.md, "Start
+    # variation"): the UAV's position (±UAV_START_JITTER_M) and heading (any), and the
+    # target's phase (0 … k_max - 1 steps into its motion), so 20 seeds are 20 episodes.
+    vary = {"uav_start_jitter_m": UAV_START_JITTER_M, "uav_heading_jitter_deg": 180.0}
     held_out = [
-        ("cv", make_motion("constant_velocity"), "straight line at 6 m/s, course 045"),
+        (
+            "cv",
+            make_motion("constant_velocity"),
+            "straight line at 6 m/s, course 045",
+            {**vary, "target_phase_steps": 60},
+        ),
         (
             "circle",
             make_motion("constant_turn", turn_rate=0.05, speed=8.0),
             "constant turn at 0.05 rad/s, 8 m/s",
+            {**vary, "target_phase_steps": 126},  # one turn: 2 pi / 0.05 s
         ),
         (
             "weave",
             make_motion("weave", amplitude_rad=0.8, period_s=40.0, speed=8.0),
             "sinusoidal heading, ±0.8 rad over 40 s, 8 m/s",
+            {**vary, "target_phase_steps": 40},  # one period
         ),
         (
             "stop-and-go",
             make_motion("stop_and_go", go_s=40.0, stop_s=20.0, cruise_speed=10.0),
             "40 s at 10 m/s, 20 s stopped",
+            {},
         ),
         (
             "evasive",
             make_motion("evasive", trigger_radius_m=150.0, flee_speed=12.0),
             "turns away and speeds up to 12 m/s when the UAV is within 150 m",
+            {},
         ),
     ]
-    for name, motion, what in held_out:
+    for name, motion, what, start in held_out:
         tasks.append(
             Task(
                 name,
@@ -181,6 +269,7 @@ def _builtin_tasks() -> dict[str, Task]:
                 seed=EVAL_SEED_START,
                 target_limits=fast,
                 description=f"Held-out: {what}",
+                **start,
             )
         )
     return {t.name: t for t in tasks}
@@ -281,6 +370,9 @@ def task_from_dict(data: dict[str, Any], source: str = "<task>") -> Task:
             "description",
             "seed",
             "start_jitter_m",
+            "uav_start_jitter_m",
+            "uav_heading_jitter_deg",
+            "target_phase_steps",
             "uav",
             "target",
             "motion",
@@ -300,6 +392,17 @@ def task_from_dict(data: dict[str, Any], source: str = "<task>") -> Task:
     jitter = _number(source, data, "start_jitter_m", 0.0)
     if jitter < 0:
         raise TaskFileError(f"{source}: field 'start_jitter_m' must be >= 0, got {jitter}")
+    uav_jitter = _number(source, data, "uav_start_jitter_m", 0.0)
+    heading_jitter = _number(source, data, "uav_heading_jitter_deg", 0.0)
+    if uav_jitter < 0 or not 0 <= heading_jitter <= 180:
+        raise TaskFileError(
+            f"{source}: uav_start_jitter_m must be >= 0 and uav_heading_jitter_deg in [0, 180]"
+        )
+    phase = data.get("target_phase_steps", 0)
+    if isinstance(phase, bool) or not isinstance(phase, int) or phase < 0:
+        raise TaskFileError(
+            f"{source}: field 'target_phase_steps' must be a non-negative integer, got {phase!r}"
+        )
     motion_table = dict(_table(source, data, "motion"))
     model = motion_table.pop("model", None)
     if not isinstance(model, str):
@@ -308,17 +411,25 @@ def task_from_dict(data: dict[str, Any], source: str = "<task>") -> Task:
         motion = make_motion(model, **motion_table)
     except (ValueError, TypeError) as exc:
         raise TaskFileError(f"{source}: [motion]: {exc}") from None
-    return Task(
-        name=name,
-        uav=_body(source, data, "uav"),
-        target=_body(source, data, "target"),
-        motion=motion,
-        seed=seed,
-        uav_limits=_limits(source, data, "uav_limits", UAV_LIMITS),
-        target_limits=_limits(source, data, "target_limits", TARGET_LIMITS),
-        description=description,
-        start_jitter_m=jitter,
-    )
+    try:
+        return Task(
+            name=name,
+            uav=_body(source, data, "uav"),
+            target=_body(source, data, "target"),
+            motion=motion,
+            seed=seed,
+            uav_limits=_limits(source, data, "uav_limits", UAV_LIMITS),
+            target_limits=_limits(source, data, "target_limits", TARGET_LIMITS),
+            description=description,
+            start_jitter_m=jitter,
+            uav_start_jitter_m=uav_jitter,
+            uav_heading_jitter_deg=heading_jitter,
+            target_phase_steps=phase,
+        )
+    except ValueError as exc:
+        if isinstance(exc, TaskFileError):
+            raise
+        raise TaskFileError(f"{source}: {exc}") from None
 
 
 def load_task_file(path: str | Path) -> Task:

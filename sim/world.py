@@ -6,7 +6,8 @@ of a batch is bit-for-bit the episode a single env would run with the same task 
 
 Step order (one decision period dt):
 
-1. the target's controls come from its motion model and the states at t;
+1. the target's controls come from its motion model and the states at t (the motion's
+   clock reads t plus the episode's phase, ``Task.draw_start``);
 2. the UAV moves by Eq. 1 with its (clipped) action, the target by Eq. 1 with its limits;
 3. d_{t+1}, psi_{t+1} and the reward of Eqs. 6-9 are computed.
 """
@@ -61,6 +62,8 @@ class TrackingWorld:
         self.uav = np.zeros((self.n, STATE_DIM))
         self.target = np.zeros((self.n, STATE_DIM))
         self.t = np.zeros(self.n, dtype=np.int64)
+        self.clock0 = np.zeros(self.n, dtype=np.int64)
+        """The step each episode's target motion clock started at (``Task.draw_start``)."""
         self.psi = np.zeros(self.n)
         self.noise = np.zeros((self.n, self.max_steps, self._noise_dim))
         self._regroup()
@@ -100,9 +103,10 @@ class TrackingWorld:
         idx = range(self.n) if mask is None else np.flatnonzero(mask)
         for i in idx:
             task = self.tasks[i]
-            uav, target = task.initial_states(rngs[i])
+            uav, target, clock0 = task.draw_start(rngs[i])
             self.uav[i], self.target[i] = uav, target
             self.t[i] = 0
+            self.clock0[i] = clock0
             self.noise[i] = 0.0
             k = task.motion.noise_dim
             if k:
@@ -132,7 +136,11 @@ class TrackingWorld:
         for task, idx in self._groups:
             noise = self.noise[idx, step_idx[idx]]
             omega_t, n_t = task.motion.controls(
-                self.t[idx] * self.dt, self.target[idx], self.uav[idx], noise, self.dt
+                (self.t[idx] + self.clock0[idx]) * self.dt,
+                self.target[idx],
+                self.uav[idx],
+                noise,
+                self.dt,
             )
             new_target[idx] = kinematics_step(self.target[idx], omega_t, n_t, task.target_limits)
         return new_target

@@ -19,10 +19,16 @@ from sim.motion_stats import (
 )
 from sim.seeds import (
     EVAL_SEED_START,
+    TEST_SEED_END,
+    TEST_SEED_START,
     TRAIN_SEED_END,
+    VALIDATION_SEED_END,
     SeedRangeError,
+    block_of,
     check_eval_seeds,
+    check_validation_seeds,
     is_eval_seed,
+    sealed_seeds,
 )
 from sim.targets import MOTION_MODELS, PaperRandom, make_motion
 from sim.tasks import (
@@ -166,6 +172,87 @@ def test_seed_ranges_are_disjoint():
     with pytest.raises(SeedRangeError):
         check_eval_seeds(EVAL_SEED_START - 1, 20)
     check_eval_seeds(EVAL_SEED_START, 20)
+
+
+def test_three_seed_blocks_are_disjoint_and_the_test_block_is_sealed():
+    assert TRAIN_SEED_END <= EVAL_SEED_START < VALIDATION_SEED_END < TEST_SEED_START
+    assert TEST_SEED_START - VALIDATION_SEED_END >= 10**9  # far apart, not just disjoint
+    assert [block_of(s) for s in (0, 10**9, 2 * 10**9, TEST_SEED_START)] == [
+        "training", "validation", "none", "test"
+    ]  # fmt: skip
+    check_validation_seeds(EVAL_SEED_START, 20)
+    with pytest.raises(SeedRangeError, match="sealed test block"):
+        check_validation_seeds(TEST_SEED_START - 5, 20)
+    with pytest.raises(SeedRangeError, match="numpy"):
+        check_validation_seeds(TEST_SEED_END - 1, 2)
+    seeds = sealed_seeds(20)
+    assert seeds[0] == TEST_SEED_START and all(block_of(s) == "test" for s in seeds)
+    np.random.seed(TEST_SEED_END - 1)  # every test-block seed is one numpy accepts
+    with pytest.raises(ValueError):
+        sealed_seeds(2, offset=TEST_SEED_END - TEST_SEED_START - 1)
+
+
+def test_eval_reaches_the_test_block_only_with_the_flag_and_says_so(capsys):
+    import json
+
+    from mavtrack.cli import main
+
+    base = ["eval", "--task", "task1", "--episodes", "2", "--steps", "5", "--json"]
+    assert main([*base, "--seed", str(TEST_SEED_START)]) == 2
+    assert "--test-block" in capsys.readouterr().err
+    assert main([*base, "--test-block"]) == 0
+    out = capsys.readouterr()
+    assert "sealed test block" in out.err
+    got = json.loads(out.out)
+    assert got["seed"] == TEST_SEED_START and got["test_block"] is True
+    assert main([*base, "--test-block", "--seed", str(EVAL_SEED_START)]) == 2
+    assert "not all in the test block" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["cv", "circle", "weave"])
+def test_noise_free_families_give_a_different_episode_per_seed(name):
+    """20 seeds are 20 episodes: the UAV's start and heading, and the target's phase."""
+    task = get_task(name)
+    assert task.motion.noise_dim == 0 and task.varies_start
+    seeds = [EVAL_SEED_START + i for i in range(20)]
+    world = TrackingWorld([task] * 20, max_steps=60)
+    world.reset([np.random.default_rng(s) for s in seeds])
+    starts = np.concatenate([world.uav, world.target, world.clock0[:, None]], axis=1)
+    assert len({tuple(np.round(r, 6)) for r in starts}) == 20
+    assert len(set(world.clock0.tolist())) > 5  # the phases spread, not one or two
+    for _ in range(60):
+        world.step_normalised(np.zeros((20, 2)))
+    after = np.concatenate([world.uav, world.target], axis=1)
+    assert len({tuple(np.round(r, 3)) for r in after}) == 20
+    # a seed's episode is reproducible, and the single env sees the same start
+    again = TrackingWorld([task], max_steps=60)
+    again.reset([np.random.default_rng(seeds[3])])
+    np.testing.assert_array_equal(again.uav[0], starts[3, :4])
+
+
+def test_a_phase_roll_on_follows_the_motion_and_its_clock():
+    """The target k steps into a weave is where the motion from the nominal start is after
+    k steps, and the clock goes on from k (the sinusoid continues, it does not restart)."""
+    task = get_task("weave")
+    nominal = dataclasses.replace(task, uav_start_jitter_m=0.0, uav_heading_jitter_deg=0.0,
+                                  target_phase_steps=0)  # fmt: skip
+    long = TrackingWorld([nominal], max_steps=80)
+    long.reset([np.random.default_rng(0)])
+    track = [long.target[0].copy()]
+    for _ in range(50):
+        long.step_normalised(np.zeros((1, 2)))
+        track.append(long.target[0].copy())
+    k = 17
+    rolled = task.roll_target(nominal.target.state(), nominal.uav.state(), k)
+    np.testing.assert_allclose(rolled, track[k], atol=1e-9)
+    w = TrackingWorld([nominal], max_steps=80)
+    w.reset([np.random.default_rng(0)])
+    w.target[0], w.clock0[0] = rolled, k
+    for _ in range(10):
+        w.step_normalised(np.zeros((1, 2)))
+    np.testing.assert_allclose(w.target[0], track[k + 10], atol=1e-9)
+    with pytest.raises(ValueError, match="noise-free"):
+        dataclasses.replace(get_task("task1"), target_phase_steps=5)
 
 
 def test_training_draws_only_training_seeds_and_eval_only_eval_seeds(tmp_path, monkeypatch):

@@ -4,8 +4,10 @@
 
 Each policy and pursuit run the same episodes of the training tasks a residual run
 validates on (train-1…5 and five wide draws of the §4.2 law, ``mavtrack.learn.
-residual_td3``), with seeds of the training range that no run draws (990,500,000 +
-1000 k + i: task k, episode i; the trainers' own validation uses 990,000,000 + …). The
+residual_td3``), with seeds of the validation block (``sim.seeds.SELECTION_SEED`` =
+1.5·10^9, + 1000 k + i: task k, episode i; the trainers' own validation uses 1.4·10^9 + …;
+before the three seed blocks these were 990,500,000 and 990,000,000, training-range seeds
+no run draws). The
 table gives each policy's mean gain per task, the worst task's, and marks the policy with
 the best worst-task gain. Test tasks are not touched: this is for choosing, they are for
 reporting.
@@ -21,10 +23,11 @@ from rich.console import Console
 from rich.table import Table
 
 from mavtrack.env import EPISODE_STEPS
-from mavtrack.learn.residual_td3 import VALIDATION_SEED, validation_gains, validation_tasks
+from mavtrack.learn.residual_td3 import validation_gains, validation_tasks
 from mavtrack.policy import load_policy
+from sim.seeds import SELECTION_SEED
 
-SELECT_SEED = VALIDATION_SEED + 500_000
+SELECT_SEED = SELECTION_SEED
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,7 +13,13 @@ from mavtrack.env import EPISODE_STEPS
 from mavtrack.evaluate import EvalResult, evaluate
 from mavtrack.metrics import json_safe
 from mavtrack.policy import AUTO, BUILTIN_POLICIES, Policy, default_policy, load_policy
-from sim.seeds import SeedRangeError, check_eval_seeds
+from sim.seeds import (
+    TEST_SEED_START,
+    SeedRangeError,
+    check_eval_seeds,
+    check_validation_seeds,
+    is_test_seed,
+)
 from sim.tasks import TaskFileError, resolve_task
 from sim.tracking import RewardParams
 
@@ -37,7 +43,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="evaluate a policy on tasks",
         description="Roll out a policy for several seeded episodes per task and report the "
         "tracking metrics (docs/metrics.md). Episode i uses seed SEED+i; seeds start at "
-        "10^9 by default, a range training never draws (sim/seeds.py).",
+        "10^9 by default, the validation block, which training never draws and where every "
+        "choice is made (sim/seeds.py). The sealed test block (3*10^9 and up) takes "
+        "--test-block.",
     )
     p.add_argument(
         "--policy",
@@ -57,7 +65,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--seed",
         type=int,
         default=None,
-        help="first episode seed, >= 10^9 (default: the task's seed, 10^9 for built-ins)",
+        help="first episode seed, >= 10^9 (default: the task's seed, 10^9 for built-ins; "
+        "with --test-block, 3*10^9)",
+    )
+    p.add_argument(
+        "--test-block",
+        action="store_true",
+        help="evaluate on the sealed test block (seeds 3*10^9 and up; sim/seeds.py): for the "
+        "once-per-release report, not for choosing (the command says so on stderr)",
     )
     p.add_argument(
         "--allow-training-seeds",
@@ -108,9 +123,29 @@ def run(args: argparse.Namespace) -> int:
         tasks = [resolve_task(t) for t in (args.task or ["task1"])]
     except (TaskFileError, ValueError) as exc:
         raise CLIError(str(exc)) from None
+    if args.test_block:
+        if args.allow_training_seeds:
+            raise CLIError("--test-block and --allow-training-seeds exclude each other")
+        if args.seed is None:
+            args.seed = TEST_SEED_START
+        last = args.seed + args.episodes - 1
+        if not (is_test_seed(args.seed) and is_test_seed(last)):
+            raise CLIError(
+                f"--test-block: seeds {args.seed}-{last} are not all in the test block "
+                f"[{TEST_SEED_START}, 2^32)"
+            )
+        Console(stderr=True).print(
+            f"[bold]sealed test block:[/] seeds {args.seed}-{last} (sim/seeds.py); report "
+            "these numbers, do not choose on them"
+        )
     for task in tasks:
         first = task.seed if args.seed is None else args.seed
         what = "--seed" if args.seed is not None else f"task {task.name}'s seed"
+        if not args.test_block:
+            try:
+                check_validation_seeds(first, args.episodes, what)
+            except SeedRangeError as exc:
+                raise CLIError(str(exc)) from None
         try:
             check_eval_seeds(first, args.episodes, what)
         except SeedRangeError as exc:
@@ -169,7 +204,7 @@ def run(args: argparse.Namespace) -> int:
                 recorded.append(str(out))
     if args.json:
         objs = [
-            {"task": r.task, "policy": r.policy, "seed": r.seed}
+            {"task": r.task, "policy": r.policy, "seed": r.seed, "test_block": args.test_block}
             | {k: r.summary[k] for k in JSON_KEYS}
             for r in results
         ]

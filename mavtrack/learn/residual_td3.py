@@ -58,14 +58,15 @@ from mavtrack.residual import (
 from mavtrack.vector_env import TrackingVectorEnv
 from sim.dynamics import TARGET_LIMITS
 from sim.motion_stats import same_motion
-from sim.seeds import train_env_seeds
+from sim.seeds import TRAINER_VALIDATION_SEED, train_env_seeds
 from sim.targets import PaperRandom
 from sim.tasks import TEST_TASKS, TRAIN_TASKS, BodyStart, Task, resolve_task
 
-VALIDATION_SEED = 990_000_000
-"""First seed of the validation episodes: inside the training range of ``sim/seeds.py``
-(they are training-task episodes) but never drawn by :func:`round_seeds` for runs of
-fewer than ~10^8 rounds."""
+VALIDATION_SEED = TRAINER_VALIDATION_SEED
+"""First seed of the trainers' validation episodes: in the validation block of
+``sim/seeds.py`` (1.4·10^9 and up), where every choice is made and no training run draws.
+Runs before the three blocks used 990,000,000 and up (training range, never drawn by
+:func:`round_seeds` for runs of fewer than ~10^8 rounds)."""
 
 
 def round_seeds(seed: int, round_: int, n: int) -> list[int]:

@@ -4,8 +4,9 @@ At each decision step k (every ``task.target_limits.dt`` = 1 s of target time) t
 model gives the controls from the target and UAV states at k, clipped by the task's target
 limits, and Eq. 1 (:func:`sim.dynamics.kinematics_step`, full ``dt``) gives the state at
 k + 1. The noise for step k is ``noise_dim`` standard normals drawn from
-``np.random.default_rng(seed)`` after the task's start jitter, the same numbers the world
-draws for an episode reset with that seed.
+``np.random.default_rng(seed)`` after the task's start variation (``Task.draw_start``:
+jitter, UAV start, target phase), the same numbers the world draws for an episode reset
+with that seed.
 
 Between decision steps the target moves in a straight line from its state at k to its
 state at k + 1. That is Eq. 1's own motion (the new heading and speed hold over the whole
@@ -30,7 +31,8 @@ class TargetEmulator:
         self.task = task
         self.seed = task.seed if seed is None else int(seed)
         self.rng = np.random.default_rng(self.seed)
-        _, start = task.initial_states(self.rng)
+        _, start, self.clock0 = task.draw_start(self.rng)
+        """The step the motion's clock starts at (the target's phase, ``Task.draw_start``)."""
         self.dt = task.target_limits.dt
         self.step_index = 0
         """Decision steps taken (k)."""
@@ -55,7 +57,11 @@ class TargetEmulator:
         noise = self.rng.standard_normal((1, motion.noise_dim))
         target = self.prev.reshape(1, 4)
         omega, n = motion.controls(
-            self.step_index * self.dt, target, np.asarray(uav).reshape(1, 4), noise, self.dt
+            (self.clock0 + self.step_index) * self.dt,
+            target,
+            np.asarray(uav).reshape(1, 4),
+            noise,
+            self.dt,
         )
         self.next = kinematics_step(target, omega, n, self.task.target_limits)[0]
 
