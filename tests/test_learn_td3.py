@@ -198,6 +198,33 @@ def test_bf16_update_follows_fp32_direction() -> None:
     assert cos > 0.95, cos
 
 
+def test_bf16_keeps_the_critic_output_targets_and_losses_in_fp32() -> None:
+    """At Q ~ 300 bf16's spacing is 2.0; the critic's output layer, Q, the TD target and
+    the loss must stay fp32 so that differences of ~0.1 survive (a tiny net, any CPU)."""
+    from mavtrack.learn.nets import Critic, cast_critic, critic_input, mlp_forward
+    from mavtrack.learn.td3 import critic_loss
+
+    critic = Critic(1, (8, 8), 2, generator=torch.Generator().manual_seed(0))
+    params = critic.flat_params()
+    params[-1].fill_(300.0)  # output bias: Q ~ 300
+    params[-2].mul_(0.01)  # small output weights: Q within ~0.1 of 300
+    b = _batch(1, 64)
+    w = cast_critic(params, torch.bfloat16)
+    assert all(p.dtype == torch.bfloat16 for p in w[:-2])
+    assert w[-2].dtype == w[-1].dtype == torch.float32
+    q = mlp_forward(critic_input(b.obs, b.actions, 2), w)
+    assert q.dtype == torch.float32
+    off = (q - 300.0).abs()
+    assert 0 < float(off.max()) < 1.0  # bf16 would give only 298, 300 or 302
+    assert len(torch.unique(q)) > 32
+    actor = TD3(TD3Config(hidden=(8, 8), bf16=True), seed=0).actor_target.flat_params()
+    loss, td = critic_loss(actor, params, params, b, None, 0.99, 0.5, 2, torch.bfloat16)
+    assert loss.dtype == torch.float32 and td.dtype == torch.float32
+    # the TD errors are those of fp32 Q and fp32 targets: r + gamma Q' - Q with Q, Q' ~ 300
+    # spans ~|r| + 3, not multiples of bf16's spacing
+    assert len(torch.unique(td)) > 64
+
+
 def test_act_shapes_and_bounds() -> None:
     agent = TD3(TD3Config(hidden=(8,)), agents=3)
     a = agent.act(np.zeros((3, 6), np.float32))

@@ -55,7 +55,8 @@ class TD3Config:
     or the initial policy plus noise when fine-tuning (``--init``)."""
     bf16: bool | None = None
     """Matmuls and activations in bf16 (each weight cast once per update); master
-    weights, gradients handed to Adam, Adam and losses stay fp32. Unset (``None``): on
+    weights, gradients handed to Adam, Adam, the critics' output layers (so Q), the TD
+    targets and the losses stay fp32. Unset (``None``): on
     where the CPU has AMX-BF16 (:func:`mavtrack.learn.machine.has_amx_bf16`), off elsewhere."""
 
     compile: bool = False

@@ -51,7 +51,8 @@ def mlp_forward(
     """ReLU MLP over stacked ``(weight, bias)`` pairs ``params = [W1, b1, W2, b2, ...]``.
 
     Each layer runs in the dtype of its weight (bf16 weights from :func:`cast` give bf16
-    products and activations); the output is fp32. Differentiable: updates take their
+    products and activations; a critic's fp32 output layer from :func:`cast_critic` gives
+    an fp32 Q); the output is fp32. Differentiable: updates take their
     gradients from autograd (:mod:`mavtrack.learn.td3`).
     """
     n = len(params) // 2
@@ -141,3 +142,15 @@ def cast(params: Sequence[torch.Tensor], dtype: torch.dtype) -> list[torch.Tenso
     """The weights to compute with: the fp32 masters themselves, or a bf16 copy of each
     (cast once per update; masters and Adam stay fp32)."""
     return list(params) if dtype == torch.float32 else [p.to(dtype) for p in params]
+
+
+def cast_critic(params: Sequence[torch.Tensor], dtype: torch.dtype) -> list[torch.Tensor]:
+    """:func:`cast` for a critic, with its output layer kept in fp32.
+
+    Under bf16 the hidden layers compute in bf16, but Q itself is an fp32 product: at
+    Q ~ 300 bf16's spacing is 2.0, against reward terms of ~0.1 per step (Eqs. 6-8), so a
+    bf16 output layer would round away the differences the TD targets (Eq. 11) and the
+    losses (Eqs. 10, 12) are made of. Those stay fp32 from here on.
+    """
+    params = list(params)
+    return [*cast(params[:-2], dtype), *params[-2:]]

@@ -2,8 +2,10 @@
 
 Reads top to bottom: the config, then :class:`TD3` with ``act`` (Table 1 line 10) and
 ``update`` (lines 13-20 in order: smoothed target action, clipped double-Q target, critic
-MSE, delayed actor step, soft update). DDPG (Lillicrap et al. 2016) is the same update
-with ``policy_delay=1``, no target-policy noise and a single critic (:func:`ddpg_config`).
+MSE, delayed actor step, soft update). Under bf16 the critics' output layers, the Q values,
+the TD targets and the losses stay fp32 (:func:`mavtrack.learn.nets.cast_critic`). DDPG
+(Lillicrap et al. 2016) is the same update with ``policy_delay=1``, no target-policy noise
+and a single critic (:func:`ddpg_config`).
 
 One :class:`TD3` holds ``agents`` independent agents as stacked ensembles
 (:mod:`mavtrack.learn.nets`): their losses are summed, so each agent's gradient is that of
@@ -19,7 +21,15 @@ import torch
 
 from mavtrack.learn.buffers import MultiTaskReplayBuffer, ReplayBatch
 from mavtrack.learn.config import TD3Config
-from mavtrack.learn.nets import ACT_DIM, Actor, Critic, cast, critic_input, mlp_forward
+from mavtrack.learn.nets import (
+    ACT_DIM,
+    Actor,
+    Critic,
+    cast,
+    cast_critic,
+    critic_input,
+    mlp_forward,
+)
 
 
 @torch.no_grad()
@@ -85,10 +95,10 @@ def critic_loss(
         if eps is not None:
             next_a = target_policy_smoothing(next_a, eps, noise_clip)
         x_next = critic_input(s_next, next_a, n_critics)
-        q_next_target = mlp_forward(x_next, cast(critic_target_w, dtype))
+        q_next_target = mlp_forward(x_next, cast_critic(critic_target_w, dtype))
         y = td_target(r, terminated, q_next_target.view(n_critics, n_agents, n_batch), gamma)
     # Line 15 / Eq. 12: L = 1/N sum_j sum_i (y_j - Q_theta_i(s_j, a_j))^2 for each agent.
-    q = mlp_forward(critic_input(s, a, n_critics), cast(critic_w, dtype))
+    q = mlp_forward(critic_input(s, a, n_critics), cast_critic(critic_w, dtype))
     td_error = q.view(n_critics, n_agents, n_batch) - y
     return td_error.square().mean(dim=-1).sum(), td_error.detach()
 
@@ -103,7 +113,7 @@ def actor_loss(
     only, and no critic weight gradients are formed.
     """
     n_agents = s.shape[0]
-    q1_w = cast([p[:n_agents].detach() for p in critic_w], dtype)  # Q_theta_1 of every agent
+    q1_w = cast_critic([p[:n_agents].detach() for p in critic_w], dtype)  # Q_theta_1, all agents
     pi = mlp_forward(s, cast(actor_w, dtype), tanh_out=True)
     q1_pi = mlp_forward(torch.cat([s, pi], dim=-1), q1_w).squeeze(-1)
     return -q1_pi.mean(dim=-1).sum(), q1_pi.detach()
