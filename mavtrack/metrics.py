@@ -147,11 +147,18 @@ def _tail(n: int, window: int) -> int:
     return min(n, max(window, math.ceil(TAIL_FRACTION * n)))
 
 
+def converged_tail(n: int, window: int = CURVE_WINDOW) -> int:
+    """How many trailing episodes :func:`converged_return` averages for a run of ``n``:
+    max(``window``, 10 % of ``n``), all of a shorter run."""
+    return _tail(n, window)
+
+
 def converged_return(
     returns: Sequence[float] | np.ndarray, window: int = CURVE_WINDOW
 ) -> float | None:
-    """Table 2, training reading: the mean return of the last 10 % of episodes (at least
-    ``window`` of them; all of a shorter run). None for an empty run."""
+    """Table 2, training reading: the mean return of the last max(``window``, 10 %)
+    episodes (:func:`converged_tail`; all of a shorter run: the last 20 of a 30-episode
+    run). None for an empty run."""
     x = np.asarray(returns, dtype=np.float64)
     if x.size == 0:
         return None
@@ -186,8 +193,11 @@ def episodes_to_flatten(
     trained from which the moving average stays for good within ``band`` of the curve's
     span (max - min of the moving average) around the plateau (:func:`converged_return`).
 
-    None for a run shorter than two windows. A value inside the last 10 % of the run means
-    the curve had not flattened before the end.
+    None for a run shorter than two windows (the definition needs a plateau window and a
+    window before it; ``mavtrack experiment report`` prints such a run as "run shorter than
+    the window", not as "not reached"), and None if the moving average is still outside the
+    band at the end. A value inside the last 10 % of the run means the curve had not
+    flattened before the end.
     """
     x = np.asarray(returns, dtype=np.float64)
     if x.size < 2 * window:

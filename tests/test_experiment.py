@@ -12,7 +12,7 @@ from mavtrack.cli import main
 from mavtrack.experiment import SPECS_DIR
 from mavtrack.experiment.runner import plan, ray_available, run_experiment
 from mavtrack.experiment.spec import SpecError, load_spec, spec_from_dict
-from sim.seeds import EVAL_SEED_START
+from sim.seeds import TEST_SEED_START, VALIDATION_SEED_START
 
 TINY = SPECS_DIR / "tiny.toml"
 
@@ -37,6 +37,22 @@ def test_plan_orders_fine_tuning_after_its_meta_run():
             assert index[dep] < index[job.key]
     keys = set(index)
     assert {"meta/t0", "meta/t1", "finetune/task1/meta-td3/t1", "finetune/task1/ddpg/t0"} <= keys
+    # the control arm: the same tasks, episodes and env seeds as the meta-training, and
+    # fine-tuned exactly as the meta-policy is
+    by = {j.key: j for j in jobs}
+    for i in range(spec.trials):
+        meta, mt = by[f"meta/t{i}"], by[f"mt/t{i}"]
+        assert mt.algo == "mt-td3" and (mt.tasks, mt.episodes, mt.seed) == (
+            meta.tasks, meta.episodes, meta.seed
+        )  # fmt: skip
+        ft_meta, ft_mt = by[f"finetune/task1/meta-td3/t{i}"], by[f"finetune/task1/mt-td3/t{i}"]
+        assert ft_mt.init == f"mt/t{i}" and ft_meta.init == f"meta/t{i}"
+        assert dataclasses.replace(ft_mt, key="", arm="", init="") == dataclasses.replace(
+            ft_meta, key="", arm="", init=""
+        )
+    assert not any(
+        j.algo == "mt-td3" for j in plan(dataclasses.replace(spec, multitask_control=False))
+    )
     stacked = {j.key: j for j in plan(spec, stack_seeds=True)}
     assert stacked["finetune/task1/td3/s"].num_seeds == spec.trials
 
@@ -44,12 +60,15 @@ def test_plan_orders_fine_tuning_after_its_meta_run():
 def _check(summary: dict, spec) -> None:
     rows = summary["rows"]
     arms = {(r["task"], r["arm"]) for r in rows}
-    for arm in ("meta-td3", "td3", "ddpg", "zero-shot", "pursuit"):
+    for arm in ("meta-td3", "mt-td3", "td3", "ddpg", "zero-shot", "mt-zero-shot", "pursuit"):
         assert ("task1", arm) in arms
     assert ("cv", "zero-shot") in arms and ("cv", "pursuit") in arms
+    assert ("cv", "mt-zero-shot") in arms
+    first = {"test": TEST_SEED_START, "validation": VALIDATION_SEED_START}[spec.eval_block]
     for r in rows:
-        assert r["eval_seeds"][0] == EVAL_SEED_START  # held-out seeds, never trained on
-        if r["arm"] in ("meta-td3", "td3", "ddpg"):
+        assert r["eval_seeds"][0] == first  # seeds no training run or choice draws
+        assert len(r["eval_returns"]) == spec.eval_episodes
+        if r["arm"] in ("meta-td3", "mt-td3", "td3", "ddpg"):
             assert len(r["curve"]) == spec.finetune_episodes
     per_trial = [r for r in rows if r["arm"] == "td3"]
     assert sorted(r["trial"] for r in per_trial) == list(range(spec.trials))
@@ -71,6 +90,9 @@ def test_sequential_run_resumes_and_reports(tmp_path: Path, capsys):
     assert main(["experiment", "report", str(out)]) == 0
     text = capsys.readouterr().out
     assert "Table 2" in text and "847.24" in text and "Table 5" in text
+    assert "multi-task TD3 fine-tuned" in text and "Welch" in text
+    assert "run shorter than the window (40 episodes" in text  # 2-episode runs
+    assert "not reached (0/" not in text.split("paper's reading")[1].split("###")[0]
     other = dataclasses.replace(spec, trials=1)
     with pytest.raises(ValueError, match="another spec"):
         run_experiment(other, out, backend="sequential")

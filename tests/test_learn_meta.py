@@ -117,3 +117,72 @@ def test_optimizer_reset_option() -> None:
     assert len(opt.state) == 0
     agent.train_step(buf)  # Adam starts afresh: step 1 again
     assert float(opt.state[w]["step"]) == 1
+
+
+def test_multi_task_td3_is_one_agent_updated_on_every_tasks_minibatch() -> None:
+    """The control arm: one actor acts on all tasks; each step is one TD3 update on the
+    union of one minibatch per task buffer (the n x N transitions Meta-TD3 samples)."""
+    import numpy as np
+
+    from mavtrack.learn.buffers import MultiTaskReplayBuffer
+    from mavtrack.learn.config import TD3Config
+    from mavtrack.learn.meta_td3 import MultiTaskTD3
+    from mavtrack.learn.td3 import TD3
+
+    cfg = TD3Config(hidden=(16, 16), batch_size=8, bf16=False)
+    mt, ref = MultiTaskTD3(cfg, n_tasks=3, seed=4), TD3(cfg, agents=1, seed=4)
+    obs = np.random.default_rng(0).uniform(-1, 1, (3, 6)).astype(np.float32)
+    assert mt.act(obs, explore=False).shape == (3, 2)
+    np.testing.assert_allclose(  # one actor: the same as the single agent's, row by row
+        mt.act(obs, explore=False), [ref.act(o[None], explore=False)[0] for o in obs], atol=1e-6
+    )
+    buf = MultiTaskReplayBuffer(3, 100, 6, 2, seed=0)
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        buf.add(*(rng.uniform(-1, 1, (3, k)).astype(np.float32) for k in (6, 2)),
+                rng.normal(size=3), rng.uniform(-1, 1, (3, 6)).astype(np.float32),
+                np.zeros(3, dtype=bool))  # fmt: skip
+    twin = MultiTaskReplayBuffer(3, 100, 6, 2, seed=0)
+    twin.load_state_dict(buf.state_dict())
+    mt.train_step(buf)
+    batch = twin.sample(8)
+    ref.update(type(batch)(*(x.reshape(1, -1, *x.shape[2:]) for x in batch)))
+    for a, b in zip(mt._online, ref._online, strict=True):
+        torch.testing.assert_close(a, b)
+    assert mt.state_dict()["agents"] == 1  # a one-agent TD3 checkpoint: exports, --init
+
+
+def test_multi_task_td3_learns_at_a_small_scale(tmp_path) -> None:
+    """Real learning: 30 short episodes on two training modes, small nets (~25 s on a
+    loaded core). Random scores about -62 there and never captures; the run reached +129
+    on both with every episode captured (25 episodes: +130 and half captured)."""
+    from mavtrack.evaluate import evaluate
+    from mavtrack.learn.export import policy_from_file
+    from mavtrack.learn.train import TrainConfig, Trainer
+    from mavtrack.policy import RandomPolicy
+
+    out = tmp_path / "mt"
+    cfg = TrainConfig(
+        algo="mt-td3", tasks=("train-1", "train-2"), episodes=30, max_steps=100, seed=0,
+        out=str(out), checkpoint_every=100, threads=1,
+        agent=dict(learning_starts=200, hidden=(64, 64), batch_size=64, actor_lr=1e-3,
+                   critic_lr=1e-3),
+    )  # fmt: skip
+    Trainer(cfg).run()
+    pol = policy_from_file(out / "policy.pt")
+    for task in ("train-1", "train-2"):
+        kw = dict(episodes=10, seed=10**9, steps=100)
+        got = evaluate(pol, task, **kw).summary
+        floor = evaluate(RandomPolicy(0), task, **kw).summary["mean_return"]
+        assert got["mean_return"] > floor + 100, task
+        assert got["capture_rate"] >= 0.6, task
+
+
+def test_eq14_with_beta_n_one_is_the_mean_of_the_task_nets() -> None:
+    """docs/algorithm.md: with the defaults beta = 0.2 over n = 5 tasks, Eq. 14 sets the
+    meta nets to the average of the task target nets, whatever they were before."""
+    g = torch.Generator().manual_seed(0)
+    meta = torch.randn(2, 3, generator=g)
+    task = torch.randn(2 * 5, 3, generator=g)
+    meta_step([meta], [task], beta=0.2, reduce="sum")
+    torch.testing.assert_close(meta, task.view(2, 5, 3).mean(dim=1))

@@ -1,6 +1,8 @@
 """Tables 2-5 and the held-out table from an experiment's ``summary.json``, beside the paper.
 
-Every cell is mean ± std over trials (population std, ``np.std``) of a per-trial number:
+Every cell is mean ± sample std (``ddof=1``) over trials of a per-trial number, with n
+(trials) in the table header; comparisons between arms are Welch's t-tests
+(:func:`mavtrack.stats.welch`) on the per-trial numbers:
 
 - Table 2, two readings (``docs/metrics.md``): the converged training return
   (:func:`mavtrack.metrics.converged_return`, the Figs. 8/10/12 plateau, the reading that
@@ -13,7 +15,8 @@ Every cell is mean ± std over trials (population std, ``np.std``) of a per-tria
   :func:`~mavtrack.metrics.episodes_to_reference` against the classical baseline's mean
   return on the task (from this experiment's pursuit job), and the paper's reading
   :func:`~mavtrack.metrics.episodes_to_flatten`. Runs that never reach it count as
-  "not reached" (n/m reached).
+  "not reached" (n/m reached); a run too short for the definition (shorter than its
+  window) is reported as such, not as "not reached".
 """
 
 from __future__ import annotations
@@ -26,7 +29,14 @@ from typing import Any
 
 import numpy as np
 
-from mavtrack.metrics import converged_return, episodes_to_flatten, episodes_to_reference
+from mavtrack.metrics import (
+    CURVE_WINDOW,
+    converged_return,
+    converged_tail,
+    episodes_to_flatten,
+    episodes_to_reference,
+)
+from mavtrack.stats import welch
 
 PAPER: dict[str, dict[str, dict[str, float | str]]] = {
     "table2": {
@@ -52,14 +62,27 @@ PAPER: dict[str, dict[str, dict[str, float | str]]] = {
 }
 """The paper's Tables 2-5 (§4.3); "–" where the paper leaves the cell empty."""
 
-ARMS: tuple[str, ...] = ("meta-td3", "zero-shot", "td3", "ddpg", "pursuit")
+ARMS: tuple[str, ...] = (
+    "meta-td3", "mt-td3", "zero-shot", "mt-zero-shot", "td3", "ddpg", "pursuit"
+)  # fmt: skip
 ARM_NAMES = {
     "meta-td3": "Meta-TD3 fine-tuned",
+    "mt-td3": "multi-task TD3 fine-tuned",
     "zero-shot": "Meta-TD3 zero-shot",
+    "mt-zero-shot": "multi-task TD3 zero-shot",
     "td3": "TD3",
     "ddpg": "DDPG",
     "pursuit": "pursuit (classical)",
 }
+TRAINED: tuple[str, ...] = ("meta-td3", "mt-td3", "td3", "ddpg")
+COMPARISONS: tuple[tuple[str, str], ...] = (
+    ("meta-td3", "mt-td3"),  # the paper's claim: the meta step, against its control
+    ("zero-shot", "mt-zero-shot"),
+    ("meta-td3", "td3"),
+    ("meta-td3", "ddpg"),
+    ("td3", "ddpg"),
+)
+"""Pairs of arms compared by Welch's test on each test task (first minus second)."""
 
 
 def load_summary(exp: str | Path) -> dict[str, Any]:
@@ -70,15 +93,22 @@ def load_summary(exp: str | Path) -> dict[str, Any]:
         raise ValueError(f"no experiment summary at {path}: {exc}") from None
 
 
-def _cell(values: list[float | None], fmt: str = "{:.1f}") -> str:
-    vals = [v for v in values if v is not None]
+SHORT = "short"
+"""A value function's answer for a run too short for its definition."""
+
+
+def _cell(values: list[float | str | None], fmt: str = "{:.1f}", short: str = "") -> str:
+    if values and all(v == SHORT for v in values):
+        return short
+    values = [None if v == SHORT else v for v in values]
+    vals = [float(v) for v in values if v is not None]
     if not values:
         return ""
     if not vals:
         return f"not reached (0/{len(values)})"
     text = fmt.format(float(np.mean(vals)))
     if len(vals) > 1:
-        text += " ± " + fmt.format(float(np.std(vals)))
+        text += " ± " + fmt.format(float(np.std(vals, ddof=1)))
     if len(vals) < len(values):
         text += f" ({len(vals)}/{len(values)} reached)"
     return text
@@ -96,9 +126,10 @@ def _table(
     tasks: list[str],
     arms: list[str],
     groups: dict[tuple[str, str], list[dict[str, Any]]],
-    value: Callable[[dict[str, Any]], float | None],
+    value: Callable[[dict[str, Any]], float | str | None],
     paper: dict[str, dict[str, float | str]] | None,
     fmt: str = "{:.1f}",
+    short: str = "",
 ) -> list[str]:
     head = ["task", *[ARM_NAMES[a] for a in arms]]
     if paper:
@@ -107,7 +138,7 @@ def _table(
     for task in tasks:
         cells = [task]
         for arm in arms:
-            cells.append(_cell([value(r) for r in groups.get((task, arm), [])], fmt))
+            cells.append(_cell([value(r) for r in groups.get((task, arm), [])], fmt, short))
         if paper:
             p = paper.get(task, {})
             cells += [str(p.get(k, "")) for k in ("meta-td3", "td3", "ddpg")]
@@ -123,7 +154,21 @@ def report(summary: dict[str, Any]) -> str:
     tests = list(spec["test_tasks"])
     heldout = list(spec["heldout_tasks"])
     arms = [a for a in ARMS if any(k[1] == a for k in groups)]
-    trained = [a for a in arms if a in ("meta-td3", "td3", "ddpg")]
+    trained = [a for a in arms if a in TRAINED]
+    curve_len = max((len(r["curve"]) for r in rows if r["arm"] in TRAINED), default=0)
+    tail = converged_tail(curve_len) if curve_len else 0
+    flat_min = 2 * CURVE_WINDOW
+
+    def to_flatten(r: dict[str, Any]) -> int | str | None:
+        return SHORT if len(r["curve"]) < flat_min else episodes_to_flatten(r["curve"])
+
+    def to_reference(r: dict[str, Any]) -> int | str | None:
+        if r["task"] not in ref:
+            return None
+        if len(r["curve"]) < CURVE_WINDOW:
+            return SHORT
+        return episodes_to_reference(r["curve"], ref[r["task"]])
+
     ref = {
         t: groups[(t, "pursuit")][0]["eval"]["mean_return"]
         for t in tests
@@ -133,11 +178,14 @@ def report(summary: dict[str, Any]) -> str:
     def ev(key: str) -> Callable[[dict[str, Any]], float | None]:
         return lambda r: r["eval"].get(key)
 
+    block = rows[0].get("eval_block", "validation") if rows else ""
     out = [
-        f"Experiment `{spec['name']}`: {spec['trials']} trials; meta-training "
+        f"Experiment `{spec['name']}`: n = {spec['trials']} trials per arm (every ± is the "
+        f"sample std over trials, ddof = 1); meta-training "
         f"{spec['meta_episodes']} episodes on {', '.join(spec['meta_tasks'])}; fine-tuning "
         f"{spec['finetune_episodes']} episodes; evaluation {spec['eval_episodes']} episodes "
-        f"per policy on held-out seeds {rows[0]['eval_seeds'][0]}–{rows[0]['eval_seeds'][1]}."
+        f"per policy on seeds {rows[0]['eval_seeds'][0]}–{rows[0]['eval_seeds'][1]} "
+        f"({block} block, sim/seeds.py)."
         if rows
         else f"Experiment `{spec['name']}`: no results yet.",
         "",
@@ -147,8 +195,9 @@ def report(summary: dict[str, Any]) -> str:
         tests, arms, groups, ev("mean_return"), PAPER["table2"],
     )  # fmt: skip
     out += _table(
-        "Table 2 — converged training return, last 10 % of training episodes "
-        "(the reading that compares with the paper)",
+        f"Table 2 — converged training return: mean of the last {tail} of {curve_len} "
+        f"training episodes (max({CURVE_WINDOW}, 10 %); the reading that compares with the "
+        "paper)",
         tests, trained, groups, lambda r: converged_return(r["curve"]), None,
     )  # fmt: skip
     out += _table(
@@ -164,15 +213,18 @@ def report(summary: dict[str, Any]) -> str:
         tests, arms, groups, ev("fluctuation"), None,
     )  # fmt: skip
     out += _table(
-        "Table 5 — episodes until the 20-episode mean return reaches 95 % of pursuit's",
-        tests, trained, groups,
-        lambda r: episodes_to_reference(r["curve"], ref[r["task"]]) if r["task"] in ref else None,
-        PAPER["table5"], "{:.0f}",
+        f"Table 5 — episodes until the {CURVE_WINDOW}-episode mean return reaches 95 % of "
+        "pursuit's",
+        tests, trained, groups, to_reference, PAPER["table5"], "{:.0f}",
+        f"run shorter than the window ({CURVE_WINDOW} episodes)",
     )  # fmt: skip
     out += _table(
         "Table 5 (paper's reading) — episodes until the training curve flattens",
-        tests, trained, groups, lambda r: episodes_to_flatten(r["curve"]), None, "{:.0f}",
+        tests, trained, groups, to_flatten, None, "{:.0f}",
+        f"run shorter than the window ({flat_min} episodes: two {CURVE_WINDOW}-episode "
+        "windows)",
     )  # fmt: skip
+    out += comparisons(tests, groups)
     if heldout:
         out += _table(
             "Held-out motion families — average return on held-out seeds",
@@ -180,3 +232,25 @@ def report(summary: dict[str, Any]) -> str:
             groups, ev("mean_return"), None,
         )  # fmt: skip
     return "\n".join(out)
+
+
+def comparisons(tasks: list[str], groups: dict[tuple[str, str], list[dict[str, Any]]]) -> list[str]:
+    """Welch's t-tests between arms on the final policy's mean evaluation return per trial."""
+    lines = [
+        "### Arms compared — Welch's t-test on the per-trial evaluation return",
+        "",
+        "| task | comparison | difference | t | df | p | n |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for task in tasks:
+        for a, b in COMPARISONS:
+            xa = [r["eval"]["mean_return"] for r in groups.get((task, a), [])]
+            xb = [r["eval"]["mean_return"] for r in groups.get((task, b), [])]
+            if len(xa) < 2 or len(xb) < 2:
+                continue
+            w = welch(xa, xb)
+            lines.append(
+                f"| {task} | {ARM_NAMES[a]} − {ARM_NAMES[b]} | {w['diff']:+.1f} | "
+                f"{w['t']:.2f} | {w['df']:.1f} | {w['p']:.3f} | {w['n'][0]} vs {w['n'][1]} |"
+            )
+    return [*lines, ""]

@@ -4,16 +4,20 @@ Layout of an experiment folder::
 
     EXP/spec.json                      the spec as run
     EXP/meta/t{i}/                     Meta-TD3 on the training modes, trial i
+    EXP/mt/t{i}/                       multi-task TD3 (the control) on the same, trial i
     EXP/finetune/{task}/meta-td3/t{i}  TD3 fine-tuned from meta/t{i} on a test task
+    EXP/finetune/{task}/mt-td3/t{i}    TD3 fine-tuned from mt/t{i}, exactly the same way
     EXP/finetune/{task}/{td3,ddpg}/t{i}  from random init (or one stacked run, ``s/``)
     EXP/zeroshot/t{i}/                 the meta-policy of trial i, evaluated untrained
+    EXP/zeroshot-mt/t{i}/              the multi-task policy of trial i, untrained
     EXP/pursuit/                       the classical baseline on the same seeds
     EXP/summary.json                   every job's result, gathered
 
 Each job folder gets ``result.json`` (written atomically) when the job is done; running
 the experiment again skips those jobs and resumes unfinished training from its
-checkpoint. Evaluation uses the same held-out seeds for every arm:
-``EVAL_SEED_START … + eval_episodes - 1`` (:mod:`sim.seeds`), which training never draws.
+checkpoint. Evaluation uses the same seeds for every arm: ``spec.eval_seed … +
+eval_episodes - 1``, the sealed test block by default (:mod:`sim.seeds`), which no
+training or choice draws.
 """
 
 from __future__ import annotations
@@ -22,11 +26,12 @@ import json
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
 from mavtrack.experiment.spec import ExperimentSpec
+from mavtrack.learn.config import TD3Config
 from mavtrack.metrics import json_safe
 
 RESULT = "result.json"
@@ -39,7 +44,8 @@ class Job:
 
     key: str
     arm: str
-    """``meta-td3`` (fine-tuned), ``td3``, ``ddpg``, ``meta-train``, ``zero-shot``, ``pursuit``."""
+    """``meta-td3`` / ``mt-td3`` (fine-tuned), ``td3``, ``ddpg``, ``meta-train``,
+    ``mt-train``, ``zero-shot``, ``mt-zero-shot``, ``pursuit``."""
     tasks: tuple[str, ...]
     """Training tasks (or, for evaluation-only jobs, the tasks evaluated)."""
     trial: int | None = None
@@ -60,6 +66,10 @@ def plan(spec: ExperimentSpec, stack_seeds: bool = False) -> list[Job]:
     """Every job of ``spec``, each after the jobs it depends on."""
     jobs: list[Job] = []
     n = spec.trials
+    # The control gets every inner-TD3 override of the meta-training (batch size, lr, ...),
+    # not the meta-step ones (beta, reset, ...), which it has no use for.
+    td3_fields = {f.name for f in fields(TD3Config)}
+    mt_agent = {**spec.agent, **{k: v for k, v in spec.meta_agent.items() if k in td3_fields}}
     all_eval = spec.test_tasks + spec.heldout_tasks
     for i in range(n):
         jobs.append(
@@ -71,17 +81,31 @@ def plan(spec: ExperimentSpec, stack_seeds: bool = False) -> list[Job]:
         jobs.append(
             Job(f"zeroshot/t{i}", "zero-shot", (), i, after=f"meta/t{i}", eval_tasks=all_eval)
         )
-    extra = spec.heldout_tasks if spec.finetune_heldout else ()
-    for task in (*spec.test_tasks, *extra):
-        baselines = spec.baselines if task in spec.test_tasks else ("td3",)
-        for i in range(n):
+        if spec.multitask_control:
+            # The control: the same tasks, episodes, env seeds and updates, no meta step.
             jobs.append(
                 Job(
-                    f"finetune/{task}/meta-td3/t{i}", "meta-td3", (task,), i, "td3",
-                    spec.finetune_episodes, spec.seed + i, init=f"meta/t{i}",
-                    eval_tasks=(task,), agent=dict(spec.agent),
+                    f"mt/t{i}", "mt-train", spec.meta_tasks, i, "mt-td3", spec.meta_episodes,
+                    spec.seed + i, agent=dict(mt_agent),
                 )
             )  # fmt: skip
+            jobs.append(
+                Job(f"zeroshot-mt/t{i}", "mt-zero-shot", (), i, after=f"mt/t{i}",
+                    eval_tasks=all_eval)
+            )  # fmt: skip
+    extra = spec.heldout_tasks if spec.finetune_heldout else ()
+    pretrained = [("meta-td3", "meta")] + ([("mt-td3", "mt")] if spec.multitask_control else [])
+    for task in (*spec.test_tasks, *extra):
+        baselines = spec.baselines if task in spec.test_tasks else ("td3",)
+        for arm, src in pretrained:
+            for i in range(n):
+                jobs.append(
+                    Job(
+                        f"finetune/{task}/{arm}/t{i}", arm, (task,), i, "td3",
+                        spec.finetune_episodes, spec.seed + i, init=f"{src}/t{i}",
+                        eval_tasks=(task,), agent=dict(spec.agent),
+                    )
+                )  # fmt: skip
         for algo in baselines:
             if stack_seeds:
                 jobs.append(
@@ -132,7 +156,6 @@ def run_job(job: Job, root: str, spec: ExperimentSpec, _dep: Any = None) -> list
     from mavtrack.evaluate import evaluate
     from mavtrack.learn.train import TrainConfig, Trainer
     from mavtrack.policy import load_policy
-    from sim.seeds import EVAL_SEED_START
 
     torch.set_num_threads(1)
     base = Path(root)
@@ -164,7 +187,7 @@ def run_job(job: Job, root: str, spec: ExperimentSpec, _dep: Any = None) -> list
         ckpt = out / "checkpoint.pt"
         policies = [(f"{ckpt}#{m}" if job.num_seeds > 1 else str(ckpt), job.arm)
                     for m in range(job.num_seeds)]  # fmt: skip
-    elif job.arm == "zero-shot":
+    elif job.arm in ("zero-shot", "mt-zero-shot"):
         policies = [(str(base / (job.after or "") / "checkpoint.pt"), job.arm)]
     else:
         policies = [("pursuit", job.arm)]
@@ -173,7 +196,7 @@ def run_job(job: Job, root: str, spec: ExperimentSpec, _dep: Any = None) -> list
     for m, (pspec, arm) in enumerate(policies):
         for task in job.eval_tasks:
             policy = load_policy(pspec)
-            res = evaluate(policy, task, episodes=spec.eval_episodes, seed=EVAL_SEED_START)
+            res = evaluate(policy, task, episodes=spec.eval_episodes, seed=spec.eval_seed)
             rows.append(
                 {
                     "job": job.key,
@@ -185,7 +208,9 @@ def run_job(job: Job, root: str, spec: ExperimentSpec, _dep: Any = None) -> list
                     "train_wall_s": train_s / max(len(policies), 1),
                     "curve": curves[m] if curves else [],
                     "eval": res.summary,
-                    "eval_seeds": [EVAL_SEED_START, EVAL_SEED_START + spec.eval_episodes - 1],
+                    "eval_seeds": [spec.eval_seed, spec.eval_seed + spec.eval_episodes - 1],
+                    "eval_block": spec.eval_block,
+                    "eval_returns": [ep["return"] for ep in res.episodes],
                 }
             )
     _write_json(done, {"job": job.key, "wall_s": time.perf_counter() - t0, "rows": rows})

@@ -2,8 +2,12 @@
 
 The protocol: meta-train Meta-TD3 on the training modes; fine-tune TD3 from the
 meta-policy on each test task; against that, TD3 and DDPG from random init with the same
-hyper-parameters; ``trials`` independent trials of each; evaluate every final policy, the
-zero-shot meta-policy and the classical baseline on the same held-out evaluation seeds.
+hyper-parameters, and the control arm, multi-task TD3 (the same training tasks, episodes
+and updates as the meta-training with no meta step, then fine-tuned exactly as the
+meta-policy is); ``trials`` independent trials of each; evaluate every final policy, the
+zero-shot meta-policy and multi-task policy, and the classical baseline on the same
+evaluation seeds: the sealed test block by default (``sim/seeds.py``), or the validation
+block (``[eval] block = "validation"``) for runs that choose something.
 
 Example (``specs/reduced.toml``)::
 
@@ -15,6 +19,7 @@ Example (``specs/reduced.toml``)::
     [meta]
     episodes = 60
     tasks = ["train-1", "train-2", "train-3", "train-4", "train-5"]
+    control = true           # the multi-task TD3 arm (same tasks, episodes, updates)
 
     [finetune]
     episodes = 30
@@ -24,6 +29,7 @@ Example (``specs/reduced.toml``)::
     [eval]
     episodes = 10
     heldout = ["cv", "circle", "weave", "stop-and-go", "evasive"]
+    block = "test"           # or "validation" (sim/seeds.py)
 
     [heldout]
     finetune = false         # also fine-tune (meta-td3, td3) on the held-out families
@@ -39,9 +45,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sim.seeds import TEST_SEED_START, VALIDATION_SEED_START
 from sim.tasks import TRAIN_TASKS, resolve_task
 
 BASELINES: tuple[str, ...] = ("td3", "ddpg")
+EVAL_BLOCKS: dict[str, int] = {"test": TEST_SEED_START, "validation": VALIDATION_SEED_START}
+"""First evaluation seed of each block an experiment may evaluate on."""
 
 
 class SpecError(ValueError):
@@ -69,6 +78,10 @@ class ExperimentSpec:
     finetune_heldout: bool = False
     """Also fine-tune the meta-policy, and train TD3 from scratch, on each held-out family."""
     eval_episodes: int = 20
+    eval_block: str = "test"
+    """``test`` (the sealed block, 3·10^9 and up: a report) or ``validation`` (10^9 up)."""
+    multitask_control: bool = True
+    """Run the multi-task TD3 control arm (``mt-td3``) beside Meta-TD3."""
     agent: dict[str, Any] = field(default_factory=dict)
     meta_agent: dict[str, Any] = field(default_factory=dict)
 
@@ -77,6 +90,8 @@ class ExperimentSpec:
             raise SpecError("trials, max_steps and eval.episodes must be >= 1")
         if self.meta_episodes < 0 or self.finetune_episodes < 0:
             raise SpecError("episode counts must be >= 0")
+        if self.eval_block not in EVAL_BLOCKS:
+            raise SpecError(f"eval.block: {self.eval_block!r}; choose from {list(EVAL_BLOCKS)}")
         unknown = sorted(set(self.baselines) - set(BASELINES))
         if unknown:
             raise SpecError(f"finetune.baselines: unknown {unknown}; choose from {BASELINES}")
@@ -89,6 +104,11 @@ class ExperimentSpec:
         if overlap:
             raise SpecError(f"tasks {overlap} are both meta-training and test tasks")
 
+    @property
+    def eval_seed(self) -> int:
+        """The first evaluation seed (of :attr:`eval_block`)."""
+        return EVAL_BLOCKS[self.eval_block]
+
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         for k, v in d.items():
@@ -99,9 +119,14 @@ class ExperimentSpec:
 
 _LAYOUT: dict[str, dict[str, str]] = {
     "": {"name": "name", "trials": "trials", "seed": "seed", "max_steps": "max_steps"},
-    "meta": {"episodes": "meta_episodes", "tasks": "meta_tasks", "agent": "meta_agent"},
+    "meta": {
+        "episodes": "meta_episodes",
+        "tasks": "meta_tasks",
+        "agent": "meta_agent",
+        "control": "multitask_control",
+    },
     "finetune": {"episodes": "finetune_episodes", "tasks": "test_tasks", "baselines": "baselines"},
-    "eval": {"episodes": "eval_episodes", "heldout": "heldout_tasks"},
+    "eval": {"episodes": "eval_episodes", "heldout": "heldout_tasks", "block": "eval_block"},
     "heldout": {"finetune": "finetune_heldout"},
 }
 

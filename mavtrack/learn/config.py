@@ -19,7 +19,9 @@ from mavtrack.learn.machine import has_amx_bf16
 from sim.tasks import TRAIN_TASKS
 from sim.tracking import EPISODE_STEPS, RewardParams
 
-ALGOS: tuple[str, ...] = ("ddpg", "td3", "meta-td3")
+ALGOS: tuple[str, ...] = ("ddpg", "td3", "meta-td3", "mt-td3")
+MULTI_TASK_ALGOS: tuple[str, ...] = ("meta-td3", "mt-td3")
+"""Algorithms that train on several tasks at once (one sub-env per task)."""
 
 
 @dataclass
@@ -115,6 +117,7 @@ ALGO_CONFIGS: dict[str, type[TD3Config]] = {
     "ddpg": TD3Config,
     "td3": TD3Config,
     "meta-td3": MetaTD3Config,
+    "mt-td3": TD3Config,
 }
 
 
@@ -122,10 +125,12 @@ ALGO_CONFIGS: dict[str, type[TD3Config]] = {
 class TrainConfig:
     """One training run; ``mavtrack train`` builds it from its flags."""
 
-    algo: Literal["ddpg", "td3", "meta-td3"] = "td3"
-    """``ddpg``, ``td3`` or ``meta-td3``."""
+    algo: Literal["ddpg", "td3", "meta-td3", "mt-td3"] = "td3"
+    """``ddpg``, ``td3``, ``meta-td3``, or ``mt-td3`` (multi-task TD3: one TD3 agent on all
+    the tasks, Meta-TD3's control arm without the meta step)."""
     tasks: tuple[str, ...] = ()
-    """Task names or .toml paths; default ``task1`` (TD3/DDPG), ``train-1..5`` (Meta-TD3)."""
+    """Task names or .toml paths; default ``task1`` (TD3/DDPG), ``train-1..5`` (Meta-TD3,
+    multi-task TD3)."""
     episodes: int = 100
     """Episodes to train (Meta-TD3: rounds of one episode on every task; docs/algorithm.md)."""
     seed: int = 0
@@ -154,12 +159,12 @@ class TrainConfig:
             raise ValueError(f"unknown algo {self.algo!r}; choose from {', '.join(ALGOS)}")
         self.out = self.out or f"runs/{self.algo}"
         if not self.tasks:
-            self.tasks = tuple(TRAIN_TASKS) if self.algo == "meta-td3" else ("task1",)
+            self.tasks = tuple(TRAIN_TASKS) if self.algo in MULTI_TASK_ALGOS else ("task1",)
         self.tasks = tuple(self.tasks)
-        if self.algo != "meta-td3" and len(self.tasks) != 1:
+        if self.algo not in MULTI_TASK_ALGOS and len(self.tasks) != 1:
             raise ValueError(f"{self.algo} trains on one task, got {len(self.tasks)}")
-        if self.num_seeds < 1 or (self.algo == "meta-td3" and self.num_seeds != 1):
-            raise ValueError("num_seeds must be >= 1, and 1 for meta-td3")
+        if self.num_seeds < 1 or (self.algo in MULTI_TASK_ALGOS and self.num_seeds != 1):
+            raise ValueError(f"num_seeds must be >= 1, and 1 for {', '.join(MULTI_TASK_ALGOS)}")
         if self.episodes < 0 or self.max_steps < 1 or self.checkpoint_every < 1:
             raise ValueError("episodes >= 0, max_steps >= 1 and checkpoint_every >= 1 needed")
         if self.threads < 0:

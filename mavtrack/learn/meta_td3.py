@@ -6,6 +6,12 @@ update. Every ``meta_update_freq`` steps the meta nets take the Eq. 14 step
 (:func:`meta_step`, lines 22-24) over the tasks' **target** nets, and the task nets are
 reset from the meta nets (lines 26-27). The readings of the paper's ambiguities are
 options of :class:`MetaTD3Config`; ``docs/algorithm.md`` gives the reasons.
+
+With the default beta = 0.2 over n = 5 tasks, beta n = 1 and Eq. 14 (``sum``) sets the
+meta nets to the mean of the task target nets: theta_meta + sum_j (theta_hat_j -
+theta_meta) / n = mean_j theta_hat_j.
+
+:class:`MultiTaskTD3` is the control: the same tasks, episodes and updates, no meta step.
 """
 
 from __future__ import annotations
@@ -15,9 +21,9 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from mavtrack.learn.buffers import MultiTaskReplayBuffer
-from mavtrack.learn.config import MetaTD3Config
-from mavtrack.learn.nets import Actor, Critic, EnsembleMLP
+from mavtrack.learn.buffers import MultiTaskReplayBuffer, ReplayBatch
+from mavtrack.learn.config import MetaTD3Config, TD3Config
+from mavtrack.learn.nets import ACT_DIM, Actor, Critic, EnsembleMLP
 from mavtrack.learn.td3 import TD3, check_shapes, reset_adam
 
 
@@ -147,3 +153,42 @@ class MetaTD3:
         self.inner.load_state_dict(state["inner"])
         self.t = int(state["t"])
         self.n_meta_steps = int(state["n_meta_steps"])
+
+
+class MultiTaskTD3(TD3):
+    """The control arm of Meta-TD3: one TD3 agent trained on all the training tasks at once.
+
+    The same training tasks, env episodes and task-updates as Meta-TD3's meta-training,
+    with no meta step (Eq. 14) and no task nets: one actor acts in all ``n_tasks`` sub-envs
+    (line 10 for every task with one pi_phi), every transition goes to its task's buffer
+    (line 12), and each step is one TD3 update (lines 14-20) on the union of one
+    minibatch of ``batch_size`` from each task buffer (line 13), i.e. the same ``n x N``
+    transitions Meta-TD3's n inner updates sample per step. It is fine-tuned and
+    evaluated exactly as the meta-policy is (``mavtrack.experiment``): the fine-tuning
+    starts from its actor and critics, as it starts from the meta nets.
+
+    Its checkpoint is a one-agent TD3 checkpoint (``agents = 1``), so export, ``--init``
+    and evaluation read it as they read TD3's.
+    """
+
+    def __init__(self, config: TD3Config, n_tasks: int, seed: int = 0) -> None:
+        super().__init__(config, agents=1, seed=seed)
+        self.n_tasks = int(n_tasks)
+
+    def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
+        """Actions ``[n_tasks, 2]`` of the one actor for one observation per task."""
+        s = torch.as_tensor(np.asarray(obs, dtype=np.float32)).view(1, self.n_tasks, -1)
+        with torch.no_grad():
+            a = self.actor(s).view(self.n_tasks, ACT_DIM)
+        if explore and self.config.exploration_noise > 0:
+            eps = torch.randn(a.shape, generator=self.generator)
+            a = (a + self.config.exploration_noise * eps).clamp_(-1.0, 1.0)
+        return a.numpy()
+
+    def random_actions(self) -> np.ndarray:
+        return (torch.rand(self.n_tasks, ACT_DIM, generator=self.generator) * 2 - 1).numpy()
+
+    def train_step(self, buffer: MultiTaskReplayBuffer) -> None:
+        """Line 13 for every task, then one update on the union ``[1, n x N, ...]``."""
+        batch = buffer.sample(self.config.batch_size)
+        self.update(ReplayBatch(*(x.reshape(1, -1, *x.shape[2:]) for x in batch)))

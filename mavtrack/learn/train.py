@@ -47,7 +47,7 @@ from mavtrack.learn.checkpoint import (
 from mavtrack.learn.config import TrainConfig, make_agent_config
 from mavtrack.learn.export import export_npz, export_policy, run_provenance, weights_from_file
 from mavtrack.learn.machine import free_cores, has_amx_bf16, pick_threads, usable_cores
-from mavtrack.learn.meta_td3 import MetaTD3, MetaTD3Config
+from mavtrack.learn.meta_td3 import MetaTD3, MetaTD3Config, MultiTaskTD3
 from mavtrack.learn.nets import ACT_DIM, OBS_DIM
 from mavtrack.learn.td3 import TD3, TD3Config
 from mavtrack.metrics import METRIC_KEYS, episode_metrics
@@ -80,10 +80,13 @@ METRIC_COLUMNS: tuple[str, ...] = (
 
 
 def make_agent(algo: str, config: TD3Config, members: int, seed: int) -> TD3 | MetaTD3:
-    """Meta-TD3 over ``members`` tasks, or ``members`` stacked TD3/DDPG agents."""
+    """Meta-TD3 or multi-task TD3 over ``members`` tasks, or ``members`` stacked TD3/DDPG
+    agents."""
     if algo == "meta-td3":
         assert isinstance(config, MetaTD3Config)
         return MetaTD3(config, members, seed)
+    if algo == "mt-td3":
+        return MultiTaskTD3(config, members, seed)
     return TD3(config, agents=members, seed=seed)
 
 
@@ -166,8 +169,8 @@ class Trainer:
 
     def _init_from(self, path: str) -> None:
         """Fine-tuning: TD3/DDPG nets start from a checkpoint's (meta-)policy."""
-        if self.config.algo == "meta-td3":
-            raise ValueError("--init starts TD3 or DDPG from a checkpoint, not Meta-TD3")
+        if self.config.algo in ("meta-td3", "mt-td3"):
+            raise ValueError("--init starts TD3 or DDPG from a checkpoint, not a multi-task run")
         actor, critic, info = weights_from_file(path)
         if tuple(info["hidden"]) != tuple(self.agent_config.hidden):
             raise CheckpointError(
