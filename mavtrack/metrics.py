@@ -94,7 +94,8 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
     Keys: ``episodes``, ``mean_return``, ``std_return``, ``min_distance``,
     ``mean_distance``, ``fluctuation``, ``steady_fluctuation``, ``within_fraction``,
-    ``capture_step``, ``capture_rate``. A mean over no defined values is None.
+    ``capture_step``, ``capture_rate``. A mean over no defined values is None;
+    ``std_return`` is the sample std (ddof = 1), None for one episode.
     """
     if not episodes:
         raise ValueError("no episodes to summarize")
@@ -102,7 +103,8 @@ def summarize(episodes: Sequence[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {
         "episodes": len(episodes),
         "mean_return": float(np.mean(rets)),
-        "std_return": float(np.std(rets)),
+        # the sample std (ddof = 1) over episodes; undefined (None) for a single episode
+        "std_return": float(np.std(rets, ddof=1)) if len(rets) > 1 else None,
     }
     for key in (
         "min_distance",

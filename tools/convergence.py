@@ -92,7 +92,11 @@ def analyse(paths: list[Path], reference: str, window: int) -> dict[str, Any]:
         for key in ("converged_return", "episodes_to_reference", "episodes_to_flatten"):
             vals = [c[key] for c in cs if c[key] is not None]
             agg[key] = (
-                {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "n": len(vals)}
+                {
+                    "mean": float(np.mean(vals)),
+                    "std": float(np.std(vals, ddof=1)) if len(vals) > 1 else None,
+                    "n": len(vals),
+                }
                 if vals
                 else None
             )
@@ -133,7 +137,8 @@ def main(argv: list[str] | None = None) -> int:
     con = Console()
     table = Table(
         title=f"training curves ({args.window}-episode moving average)",
-        caption="converged: mean return of the last 10 % of episodes (Table 2, training); "
+        caption="converged: mean return of the last max(window, 10 %) episodes (Table 2, "
+        "training; all of a shorter run); "
         "to ref: episodes until the moving average reaches 95 % of the reference (Table 5, "
         "ours); to flat: episodes from which it stays within 5 % of its span around the "
         "plateau (Table 5, the paper's reading; * = only in the last 10 %, not flat)",
@@ -156,13 +161,15 @@ def main(argv: list[str] | None = None) -> int:
         )
     con.print(table)
     if any(a["curves"] > 1 for a in out["tasks"].values()):
-        agg = Table(title="over trials (mean ± std, n = curves where defined)")
+        agg = Table(title="over trials (mean ± sample std, n = curves where defined)")
         for col in ("task", "curves", "converged", "to ref", "to flat"):
             agg.add_column(col)
         for task, a in out["tasks"].items():
             cells = [
                 "never"
                 if a[k] is None
+                else f"{a[k]['mean']:.1f} (n=1)"
+                if a[k]["std"] is None
                 else f"{a[k]['mean']:.1f} ± {a[k]['std']:.1f} (n={a[k]['n']})"
                 for k in ("converged_return", "episodes_to_reference", "episodes_to_flatten")
             ]
