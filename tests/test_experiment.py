@@ -79,6 +79,13 @@ def test_sequential_run_resumes_and_reports(tmp_path: Path, capsys):
     out = tmp_path / "exp"
     summary = run_experiment(spec, out, backend="sequential")
     _check(summary, spec)
+    # the protocol's size, as specs are sized from it: every training job's task-updates
+    import csv
+
+    done = sum(
+        int(r["updates"]) for f in out.rglob("metrics.csv") for r in csv.DictReader(f.open())
+    )
+    assert done == spec.task_updates()["total"] > 0
     stamp = (out / "meta/t0/result.json").stat().st_mtime_ns
     # A job killed before its first checkpoint left only a metrics.csv: it starts over.
     killed = out / "finetune/task1/ddpg/t1"

@@ -101,8 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     for c in CANDIDATES:
         if not (policies_dir() / f"{c}.npz").exists():
             ap.error(f"candidate {c} is not in {policies_dir()}")
+    commit = source_commit()  # before the run: the code that measured
     result = choose(tasks, seeds)
-    commit = source_commit()
     short = None if commit is None else commit[:7] + ("-dirty" if "dirty" in commit else "")
     text = render(result, seeds, short)
     if args.write:

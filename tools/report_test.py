@@ -168,6 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 2:
         ap.error("--episodes must be >= 2")
     seeds = sealed_seeds(args.episodes)
+    commit = source_commit()  # before the run: the code that measured
     print(
         f"sealed test block: seeds {seeds[0]}-{seeds[-1]} ({args.episodes} per task); "
         "report once per release, choose nothing on it",
@@ -178,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     record = {
         "seeds": [seeds[0], seeds[-1]],
         "episodes": args.episodes,
-        "commit": source_commit(),
+        "commit": commit,
         "policies": {p: sha256(f) for p, f in files.items()},
         "defaults_sha256": sha256(policies_dir() / "defaults.toml"),
         "tasks": {t: {"auto": r["auto"], "stats": r["stats"]} for t, r in res.items()},

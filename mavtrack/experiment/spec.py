@@ -104,6 +104,40 @@ class ExperimentSpec:
         if overlap:
             raise SpecError(f"tasks {overlap} are both meta-training and test tasks")
 
+    def task_updates(self) -> dict[str, int]:
+        """Task-updates the protocol makes (one task's minibatch through one net's TD3
+        update, the unit of ``loop_updates_per_s``), per kind of job and in all.
+
+        Training makes one update per task per env step after ``learning_starts`` steps
+        (``agent``/``meta.agent`` overrides respected); a spec's wall time on a machine is
+        this total over the runner's sustained task-updates/s there.
+        """
+        from mavtrack.learn.config import MetaTD3Config, TD3Config
+
+        def updating(episodes: int, cfg: TD3Config) -> int:
+            return max(0, episodes * self.max_steps - cfg.learning_starts)
+
+        td3 = TD3Config(**self.agent, bf16=False)
+        meta = MetaTD3Config(**{**self.agent, **self.meta_agent, "bf16": False})
+        n_meta = len(self.meta_tasks)
+        pre = updating(self.meta_episodes, meta) * n_meta * self.trials
+        arms = 1 + int(self.multitask_control) + len(self.baselines)
+        fine = updating(self.finetune_episodes, td3) * len(self.test_tasks) * arms * self.trials
+        if self.finetune_heldout:
+            fine += (
+                updating(self.finetune_episodes, td3)
+                * len(self.heldout_tasks)
+                * (2 + int(self.multitask_control))
+                * self.trials
+            )
+        out = {
+            "meta_training": pre,
+            "multitask_training": pre if self.multitask_control else 0,
+            "fine_tuning_and_baselines": fine,
+        }
+        out["total"] = sum(out.values())
+        return out
+
     @property
     def eval_seed(self) -> int:
         """The first evaluation seed (of :attr:`eval_block`)."""
