@@ -3,8 +3,9 @@
     python tools/paper_tables.py [--policy pursuit] [--policy runs/x/policy.pt] [--episodes 20]
 
 Each policy is evaluated on task1..task3 with seeds SEED..SEED+episodes-1, SEED = 10^9 by
-default: evaluation seeds, which training never draws (sim/seeds.py); a seed below 10^9
-is refused unless --allow-training-seeds. Table 2 is the mean episode return of the final
+default: validation seeds, which training never draws (sim/seeds.py); a seed below 10^9
+is refused unless --allow-training-seeds, and the sealed test block always (its report is
+tools/report_test.py). Table 2 is the mean episode return of the final
 policy (the evaluation reading; the converged training return is tools/convergence.py's);
 Table 3 the mean (over episodes) of the minimum distance; Table 4 the mean fluctuation
 range over the steady-state window (second half of the episode), with the old reading
@@ -24,7 +25,7 @@ from rich.table import Table
 from mavtrack.evaluate import evaluate
 from mavtrack.metrics import json_safe
 from mavtrack.policy import load_policy
-from sim.seeds import EVAL_SEED_START, SeedRangeError, check_eval_seeds
+from sim.seeds import EVAL_SEED_START, SeedRangeError, check_eval_seeds, check_validation_seeds
 from sim.tasks import PAPER_TEST_TASKS
 
 PAPER = {
@@ -67,6 +68,10 @@ def main() -> None:
     )
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    try:
+        check_validation_seeds(args.seed, args.episodes, "--seed")
+    except SeedRangeError as exc:
+        ap.error(str(exc).replace("Pass --test-block to report", "Report"))
     try:
         check_eval_seeds(args.seed, args.episodes, "--seed")
     except SeedRangeError as exc:

@@ -17,8 +17,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Meta-train Meta-TD3 on the training modes, fine-tune TD3 from the meta-policy on "
             "each test task, train TD3 and DDPG from random init with the same "
-            "hyper-parameters, for every trial; evaluate every final policy, the zero-shot "
-            "meta-policy and pursuit on the same held-out seeds. Trials run as Ray tasks "
+            "hyper-parameters, and the multi-task TD3 control (the meta-training's tasks, "
+            "episodes and updates without the meta step, fine-tuned the same way), for every "
+            "trial; evaluate every final policy, the zero-shot policies and pursuit on the "
+            "same seeds (the sealed test block unless the spec says [eval] block = "
+            "\"validation\"). Trials run as Ray tasks "
             "when Ray is installed (pip install 'mavtrack[ray]'), else one after another. "
             "Re-running resumes and skips finished jobs. See docs/results.md."
         ),
