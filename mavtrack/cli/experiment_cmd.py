@@ -21,7 +21,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "episodes and updates without the meta step, fine-tuned the same way), for every "
             "trial; evaluate every final policy, the zero-shot policies and pursuit on the "
             "same seeds (the sealed test block unless the spec says [eval] block = "
-            "\"validation\"). Trials run as Ray tasks "
+            '"validation"). Trials run as Ray tasks '
             "when Ray is installed (pip install 'mavtrack[ray]'), else one after another. "
             "Re-running resumes and skips finished jobs. See docs/results.md."
         ),

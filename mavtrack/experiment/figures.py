@@ -1,7 +1,7 @@
 """The paper's figures from an experiment folder (matplotlib, PNG), and a replay per task.
 
-- ``curves_{task}.png``: training return per episode, mean with a ±1 std band over
-  trials, per learner (Figs. 8/10/12);
+- ``curves_{task}.png``: training return per episode, mean with a ±1 sample-std band
+  over trials, per learner, the multi-task TD3 control included (Figs. 8/10/12);
 - ``trajectory_{task}.png``: the UAV's and the target's paths of the task's best
   fine-tuned policy on the first evaluation seed, beside pursuit (Figs. 7a/9a/11a);
 - ``distance_{task}.png``: the distance per step of the same episodes (Figs. 7b/9b/11b);
@@ -20,7 +20,13 @@ import numpy as np
 from mavtrack.experiment.report import ARM_NAMES, load_summary
 from mavtrack.metrics import moving_average
 
-COLORS = {"meta-td3": "tab:red", "td3": "tab:blue", "ddpg": "tab:green", "pursuit": "black"}
+COLORS = {
+    "meta-td3": "tab:red",
+    "mt-td3": "tab:purple",
+    "td3": "tab:blue",
+    "ddpg": "tab:green",
+    "pursuit": "black",
+}
 
 
 def _best(rows: list[dict[str, Any]], task: str, arm: str) -> dict[str, Any] | None:
@@ -52,7 +58,7 @@ def make_figures(exp: str | Path, out: str | Path, window: int = 10) -> list[Pat
     written: list[Path] = []
     for task in summary["spec"]["test_tasks"]:
         fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=110)
-        for arm in ("meta-td3", "td3", "ddpg"):
+        for arm in ("meta-td3", "mt-td3", "td3", "ddpg"):
             curves = [r["curve"] for r in rows if r["task"] == task and r["arm"] == arm]
             curves = [c for c in curves if len(c) >= window]
             if not curves:
@@ -60,7 +66,8 @@ def make_figures(exp: str | Path, out: str | Path, window: int = 10) -> list[Pat
             n = min(len(c) for c in curves)
             ma = np.stack([moving_average(c[:n], window) for c in curves])
             x = np.arange(window, n + 1)
-            mean, std = ma.mean(0), ma.std(0)
+            mean = ma.mean(0)
+            std = ma.std(0, ddof=1) if len(curves) > 1 else np.zeros_like(mean)
             ax.plot(x, mean, color=COLORS[arm], label=f"{ARM_NAMES[arm]} ({len(curves)} trials)")
             ax.fill_between(x, mean - std, mean + std, color=COLORS[arm], alpha=0.2)
         ref = [r for r in rows if r["task"] == task and r["arm"] == "pursuit"]
