@@ -128,7 +128,7 @@ def results_table(res: dict, n: int) -> str:
         f"Sealed test block, seeds {TEST_SEED_START} … {TEST_SEED_START + n - 1}, n = {n} "
         "paired episodes per task (`python tools/report_test.py --write`). Returns: mean ± "
         "sample std; Δ: mean paired difference from pursuit [95 % CI] (bold where the CI "
-        "excludes 0); `auto` is what `policies/defaults.toml` (chosen on validation seeds) "
+        "lies above 0); `auto` is what `policies/defaults.toml` (chosen on validation seeds) "
         "flies.",
         "",
         "| task | pursuit | residual-es | Δ residual-es | residual-pursuit | Δ residual-pursuit "

@@ -191,7 +191,7 @@ def report(summary: dict[str, Any]) -> str:
         "",
     ]
     out += _table(
-        "Table 2 — average return of the final policy on held-out seeds",
+        "Table 2 — average return of the final policy on the evaluation seeds",
         tests, arms, groups, ev("mean_return"), PAPER["table2"],
     )  # fmt: skip
     out += _table(
@@ -227,7 +227,7 @@ def report(summary: dict[str, Any]) -> str:
     out += comparisons(tests, groups)
     if heldout:
         out += _table(
-            "Held-out motion families — average return on held-out seeds",
+            "Held-out motion families — average return on the evaluation seeds",
             heldout, [a for a in arms if any(k == (t, a) for t in heldout for k in groups)],
             groups, ev("mean_return"), None,
         )  # fmt: skip
