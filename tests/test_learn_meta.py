@@ -155,7 +155,7 @@ def test_multi_task_td3_is_one_agent_updated_on_every_tasks_minibatch() -> None:
 def test_multi_task_td3_learns_at_a_small_scale(tmp_path) -> None:
     """Real learning: 30 short episodes on two training modes, small nets (~25 s on a
     loaded core). Random scores about -62 there and never captures; the run reached +129
-    on both with every episode captured (25 episodes: +130 and half captured)."""
+    on both with every episode captured (at 25 episodes half of train-1's were)."""
     from mavtrack.evaluate import evaluate
     from mavtrack.learn.export import policy_from_file
     from mavtrack.learn.train import TrainConfig, Trainer
