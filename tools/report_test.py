@@ -70,13 +70,18 @@ def measure(tasks: tuple[str, ...], seeds: list[int]) -> dict[str, dict]:
     return out
 
 
+def _minus(text: str) -> str:
+    """Typographic minus signs, as the docs write them."""
+    return text.replace("-", "−")
+
+
 def _ms(d: dict) -> str:
-    return f"{d['mean']:.1f} ± {d['std']:.1f}"
+    return _minus(f"{d['mean']:.1f} ± {d['std']:.1f}")
 
 
 def _diff(p: dict, bold: bool = True) -> str:
     lo, hi = p["ci"]
-    text = f"{p['mean']:+.1f} [{lo:+.1f}, {hi:+.1f}]"
+    text = _minus(f"{p['mean']:+.1f} [{lo:+.1f}, {hi:+.1f}]")
     return f"**{text}**" if bold and lo > 0 else text
 
 
@@ -93,7 +98,7 @@ def readme_table(res: dict, n: int) -> str:
     ]
     for task in PAPER_TEST_TASKS:
         s = res[task]["stats"]
-        paper = " | ".join(f"{v:.2f}".replace("-", "−") for v in PAPER_TABLE2[task])
+        paper = " | ".join(_minus(f"{v:.2f}") for v in PAPER_TABLE2[task])
         auto = res[task]["auto"]
         d_auto = "0 (pursuit)" if auto == "pursuit" else _diff(s["auto"]["vs_pursuit"])
         lines.append(
