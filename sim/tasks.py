@@ -268,7 +268,8 @@ def _builtin_tasks() -> dict[str, Task]:
                 motion,
                 seed=EVAL_SEED_START,
                 target_limits=fast,
-                description=f"Held-out: {what}",
+                description=f"Held-out: {what}"
+                + ("; UAV start, heading and target phase vary per seed" if start else ""),
                 **start,
             )
         )
