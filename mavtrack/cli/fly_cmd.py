@@ -56,6 +56,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=int,
         help="fly this vehicle (default: the first autopilot heartbeat)",
     )
+    from mavtrack.cli.sim_cmd import add_signing_arguments
+
+    add_signing_arguments(
+        link,
+        "sign everything we send, and accept only messages signed with it (as `mavtrack sim` "
+        "takes it; with --sim the simulator gets it too). A vehicle that signs while we do "
+        "not ends the flight at once with an error",
+    )
     link.add_argument("--sysid", type=int, help="our system id (default: the vehicle's)")
     link.add_argument(
         "--compid",
@@ -432,13 +440,20 @@ def fly_once(
     if link is None:
         try:
             link = CompanionLink(
-                device, _identity(args), baud=args.baud, vehicle_sysid=args.vehicle_sysid
+                device,
+                _identity(args),
+                baud=args.baud,
+                vehicle_sysid=args.vehicle_sysid,
+                signing_key=args.key,
             )
         except LinkError as exc:
             raise FlyFailed(str(exc)) from None
+    link.on_warning = lambda text: out.event(_link_event(text))
     try:
         try:
             hb = link.connect(args.connect_timeout)
+            if link.vehicle_signs and link.signing_key is None:
+                link.check_heard()  # ArduPilot: accepted only on USB; else fail here, now
         except LinkError as exc:
             raise FlyFailed(str(exc)) from None
         if not args.quiet:
@@ -453,12 +468,14 @@ def fly_once(
         controller = FlightController(
             link, config, policy, recorder=recorder, on_status=out.status, on_event=out.event
         )
+        link.on_warning = lambda text: controller.event("link", text, "WARN")
         signals.controller = controller
         if signals.received is not None:
             controller.stop_request = signals.received
         result = None
         try:
             result = controller.run()
+            result.link = link.link_stats()
         finally:
             signals.controller = None
             if recorder is not None:
@@ -469,6 +486,12 @@ def fly_once(
         return result
     finally:
         link.close()
+
+
+def _link_event(text: str):
+    from mavtrack.fly.failsafe import Event
+
+    return Event(0.0, 0.0, "link", text, "WARN")
 
 
 class FlyFailed(Exception):
@@ -489,6 +512,9 @@ def _run(args: argparse.Namespace) -> int:
     from mavtrack.policy import AUTO, default_policy, load_policy
 
     _validate(args)
+    from mavtrack.cli.sim_cmd import signing_key
+
+    args.key = signing_key(args)
     try:
         if args.policy == AUTO:  # a real vehicle's target motion is unknown: pursuit
             args.policy = default_policy(args.task if args.sim else None)
@@ -554,10 +580,24 @@ def _run(args: argparse.Namespace) -> int:
             f"time in {r.wall_time_s:.1f} s wall; invalid actions {c.invalid_actions}, fence "
             f"holds {c.fence_holds}, failsafes {c.failsafe_entries or 'none'}"
         )
+        if r.link.get("datagrams"):
+            out.print(_link_line(r.link))
     if args.record:
         where = args.record if len(results) == 1 else f"{args.record} (one file per episode)"
         out.print(f"recorded to {where}")
     return code
+
+
+def _link_line(stats: dict[str, Any]) -> str:
+    """``link: 1234 datagrams, 1000 messages; dropped: ...`` (what --json's "link" holds)."""
+    from sim.mavlink.protocol.udp_input import COUNT_KEYS
+
+    dropped = [f"{k.replace('_', ' ')} {stats[k]}" for k in COUNT_KEYS[2:] if stats.get(k)]
+    where = f", locked to {stats['locked_to']}" if stats.get("locked_to") else ""
+    return (
+        f"link: {stats['datagrams']} datagrams, {stats['messages']} messages{where}; "
+        f"dropped: {', '.join(dropped) or 'none'}"
+    )
 
 
 def _fly_sim(args, config, policy, out: Output, signals: _Signals) -> list:
@@ -571,13 +611,21 @@ def _fly_sim(args, config, policy, out: Output, signals: _Signals) -> list:
         seed = base + i
         try:
             link = CompanionLink(
-                "udpin:127.0.0.1:0", _identity(args), vehicle_sysid=args.vehicle_sysid
+                "udpin:127.0.0.1:0",
+                _identity(args),
+                vehicle_sysid=args.vehicle_sysid,
+                signing_key=args.key,
             )
         except LinkError as exc:
             raise FlyFailed(str(exc)) from None
+        sim_args = list(args.sim_arg)
+        if args.signing_key_file:
+            sim_args += ["--signing-key-file", str(args.signing_key_file)]
+        elif args.signing_key:
+            sim_args += ["--signing-key", args.signing_key]
         child = SimChild(
             link.local_port,
-            SimChildConfig(args.task, seed, config.speedup, args.autopilot, args.sim_arg),
+            SimChildConfig(args.task, seed, config.speedup, args.autopilot, sim_args),
         )
         try:
             meta = {"task": args.task, "seed": seed, "episode": i, "policy": args.policy}

@@ -41,17 +41,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="local address of the pushing socket (default %(default)s; use 0.0.0.0 to reach "
         "other hosts)",
     )
-    link.add_argument(
-        "--signing-key",
-        metavar="HEX",
-        help="MAVLink 2 signing key, 64 hex digits: sign everything, reject unsigned input",
-    )
-    link.add_argument(
-        "--signing-key-file",
-        type=Path,
-        metavar="FILE",
-        help="read the signing key (64 hex digits) from FILE instead (not visible in ps)",
-    )
+    add_signing_arguments(link, "sign everything, reject unsigned input")
     vehicle = p.add_argument_group("vehicle")
     vehicle.add_argument(
         "--autopilot",
@@ -165,7 +155,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _signing_key(args: argparse.Namespace) -> bytes | None:
+def add_signing_arguments(group: argparse._ArgumentGroup, effect: str) -> None:
+    """``--signing-key HEX`` / ``--signing-key-file FILE`` (``mavtrack sim`` and ``fly``);
+    read them with :func:`signing_key`."""
+    group.add_argument(
+        "--signing-key",
+        metavar="HEX",
+        help=f"MAVLink 2 signing key, 64 hex digits: {effect}",
+    )
+    group.add_argument(
+        "--signing-key-file",
+        type=Path,
+        metavar="FILE",
+        help="read the signing key (64 hex digits) from FILE instead (not visible in ps)",
+    )
+
+
+def signing_key(args: argparse.Namespace) -> bytes | None:
+    """The 32-byte key of ``--signing-key`` / ``--signing-key-file``; None; CLIError."""
     from sim.mavlink.protocol.dialect import parse_signing_key
 
     if args.signing_key and args.signing_key_file:
@@ -278,7 +285,7 @@ def build_config(args: argparse.Namespace):
         lockstep=args.lockstep,
         physics_hz=args.physics_hz,
         home=home,
-        signing_key=_signing_key(args),
+        signing_key=signing_key(args),
         seed=args.seed,
         target_start=args.target_start,
         target_rate_hz=args.target_rate,

@@ -69,7 +69,8 @@ USED_MESSAGES = frozenset(
         "COMMAND_ACK", "PARAM_VALUE", "STATUSTEXT", "FOLLOW_TARGET",
     )
 )  # fmt: skip
-"""What the controller reads; other single-frame UDP datagrams are not even decoded."""
+"""What the controller reads; on UDP other frames (and frames of systems other than the
+vehicle and the target) are not even decoded."""
 TIMESTAMPED = frozenset({"GLOBAL_POSITION_INT", "ATTITUDE", "LOCAL_POSITION_NED"})
 
 
@@ -168,6 +169,8 @@ class FlightResult:
     """Per decision sent: (t_k vehicle s, wall clock just before its send)."""
     sim_summary: str | None = None
     """``--sim``: the simulator's exit line."""
+    link: dict[str, Any] = field(default_factory=dict)
+    """What the link received and dropped (:meth:`CompanionLink.link_stats`)."""
 
 
 class _Rate:
@@ -252,7 +255,7 @@ class FlightController:
         self.tracked_s = 0.0
         self.track_t0: float | None = None
         link.add_hook(self._on_message)
-        link.only_parse(set(USED_MESSAGES))
+        link.only_parse(set(USED_MESSAGES), {link.vehicle_sysid, config.target_sysid})
         stamped = [m for t in TIMESTAMPED if (m := link.latest(t)) is not None]
         if stamped:  # anchor vehicle time on what connect() already received
             self.clock.observe(max(stamped, key=lambda m: m._timestamp).time_boot_ms)

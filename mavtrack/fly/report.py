@@ -60,6 +60,7 @@ def flight_dict(result: FlightResult, capture_radius_m: float = 100.0) -> dict[s
                 "p99": percentile(result.decision_due_latency_ms, 99),
                 "max": percentile(result.decision_due_latency_ms, 100),
             },
+            "link": result.link,
             "events": [e.as_dict() for e in result.events],
             "distances": [round(d, 3) for d in result.distances],
         }

@@ -12,14 +12,23 @@ commands with their COMMAND_ACK) it adds what a companion computer needs:
 - commands whose refusal raises :class:`CommandRefused` naming the command and the
   MAV_RESULT, and errors that name the connection (:class:`LinkError`);
 - message hooks: every parsed message reaches them, also while a command waits for its
-  ACK, so no telemetry is lost to a blocking wait.
+  ACK, so no telemetry is lost to a blocking wait;
+- on UDP, once the vehicle is chosen, the link is locked on its address
+  (:meth:`~sim.mavlink.protocol.udp_input.DatagramInput.lock`): everything we send goes
+  there only (pymavlink's ``udpin`` sends to every address it heard from), and messages
+  claiming the vehicle's system id from any other address are dropped, counted and
+  warned about once;
+- MAVLink 2 signing: a vehicle that signs its messages while we hold no key is seen from
+  its heartbeat, and :meth:`check_heard` tells whether it still answers us (ArduPilot
+  drops unsigned messages on every link but USB: ``libraries/GCS_MAVLink/GCS_Signing.cpp``,
+  ``accept_unsigned_callback``).
 """
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
-
-from pymavlink import mavutil
+from typing import Any
 
 from mavtrack.link.connection import check_udp_port_free, parse_host_port
 from mavtrack.link.identity import Identity
@@ -27,15 +36,11 @@ from sim.mavlink.protocol.client import Ack, ClientTimeout, MavClient, Message
 from sim.mavlink.protocol.dialect import command_name, mavlink, result_name
 from sim.mavlink.protocol.modes import Autopilot, ModeTable, mode_table
 
-
-def frame_msgid(data: bytes) -> int | None:
-    """The message id of a datagram that holds exactly one MAVLink frame, else None."""
-    if len(data) >= 12 and data[0] == 0xFD:  # MAVLink 2 (signed when incompat bit 0)
-        size = 12 + data[1] + (13 if data[2] & 1 else 0)
-        return data[7] | data[8] << 8 | data[9] << 16 if size == len(data) else None
-    if len(data) >= 8 and data[0] == 0xFE:  # MAVLink 1
-        return data[5] if 8 + data[1] == len(data) else None
-    return None
+SIGNING_HINT = (
+    "give the vehicle's MAVLink 2 signing key with --signing-key HEX or --signing-key-file "
+    "FILE (ArduPilot drops unsigned messages on every link but USB once signing is set up: "
+    "GCS_Signing.cpp, accept_unsigned_callback)"
+)
 
 
 class LinkError(RuntimeError):
@@ -81,6 +86,13 @@ class CompanionLink(MavClient):
             raise LinkError(f"cannot open {device!r}: {exc}") from None
         self.autopilot: Autopilot | None = None
         self.modes: ModeTable | None = None
+        self.vehicle_signs = False
+        """The vehicle's heartbeat carried a MAVLink 2 signature."""
+        self.on_warning: Callable[[str], None] | None = None
+        """Where link warnings go (the flight's event log); None: kept in ``warnings``."""
+        self.warnings: list[str] = []
+        if self.input is not None:
+            self.input.on_foreign = self._foreign
 
     # --- identity and the vehicle --------------------------------------------------------
 
@@ -105,7 +117,17 @@ class CompanionLink(MavClient):
                 f"no vehicle heartbeat on {self.device} in {timeout_s:g} s (waiting for "
                 f"{which}: an autopilot HEARTBEAT from component 1). Is the vehicle sending "
                 "to this address (e.g. ArduPilot SITL or `mavtrack sim --udp HOST:PORT`)?"
+                + self._rejected_hint()
             ) from None
+        self.vehicle_signs = bool(hb._header.incompat_flags & mavlink.MAVLINK_IFLAG_SIGNED)
+        sender = getattr(hb, "_sender", None)
+        if self.input is not None and sender is not None:
+            self.input.lock(sender, self.vehicle_sysid)
+        if self.vehicle_signs and self.signing_key is None:
+            self.warn(
+                f"vehicle {self.vehicle_sysid} signs its messages (MAVLink 2 signing) and we "
+                "send unsigned ones: it may ignore every command and setpoint; " + SIGNING_HINT
+            )
         try:
             self.autopilot = Autopilot.from_heartbeat(hb.autopilot)
         except ValueError as exc:
@@ -115,27 +137,78 @@ class CompanionLink(MavClient):
             self._set_source_system(self.vehicle_sysid)
         return hb
 
-    def only_parse(self, msg_ids: set[int]) -> None:
-        """UDP: drop datagrams of one frame whose message id is not in ``msg_ids`` before
-        pymavlink decodes them (its pure-Python decode is most of a busy link's cost).
-        Datagrams holding several frames, and serial or TCP streams, are all parsed."""
-        if not isinstance(self.conn, mavutil.mavudp):
+    def only_parse(self, msg_ids: set[int], systems: set[int] | None = None) -> None:
+        """UDP: decode only frames whose message id is in ``msg_ids`` (and, given
+        ``systems``, whose system id is in it); the others are dropped on their header,
+        before pymavlink's pure-Python decode (most of a busy link's cost), and counted
+        as ``filtered``. Serial and TCP streams are all parsed."""
+        if self.input is None:
             return
-        recv = self.conn.recv
         wanted = frozenset(msg_ids)
+        sysids = None if systems is None else frozenset(systems)
+        if sysids is None:
+            self.input.accept = lambda _s, _c, msgid: msgid in wanted
+        else:
+            self.input.accept = lambda s, _c, msgid: msgid in wanted and s in sysids
 
-        def filtered(n: int | None = None) -> bytes | str:
-            while True:
-                data = recv(n)
-                if not data:
-                    return data
-                msgid = frame_msgid(data)
-                if msgid is None or msgid in wanted:
-                    return data
-                self.skipped += 1
+    @property
+    def skipped(self) -> int:
+        """Frames not decoded because :meth:`only_parse` did not want them."""
+        return self.input.counts["filtered"] if self.input is not None else 0
 
-        self.skipped = 0
-        self.conn.recv = filtered
+    def link_stats(self) -> dict[str, Any]:
+        """What the link received and dropped (UDP: :data:`~sim.mavlink.protocol.udp_input.
+        COUNT_KEYS`), for the flight's result."""
+        out: dict[str, Any] = {"vehicle_signs": self.vehicle_signs, "signing": self.signing_key
+                               is not None}  # fmt: skip
+        if self.input is not None:
+            inp = self.input
+            out |= dict(inp.counts)
+            out["locked_to"] = None if inp.peer is None else f"{inp.peer[0]}:{inp.peer[1]}"
+            out["rcvbuf_bytes"] = inp.rcvbuf_bytes
+        out["warnings"] = list(self.warnings)
+        return out
+
+    def warn(self, text: str) -> None:
+        self.warnings.append(text)
+        if self.on_warning is not None:
+            self.on_warning(text)
+
+    def _foreign(self, addr: tuple[str, int], sysid: int, compid: int) -> None:
+        peer = self.input.peer if self.input is not None else None
+        where = f"{peer[0]}:{peer[1]}" if peer else "?"
+        self.warn(
+            f"messages claiming vehicle sysid {sysid} (first from component {compid}) arrive "
+            f"from {addr[0]}:{addr[1]}, not from the vehicle's {where}: dropped and counted "
+            "(link.foreign_address); this warning is given once"
+        )
+
+    def _rejected_hint(self) -> str:
+        c = self.input.counts if self.input is not None else {}
+        if c.get("bad_signature"):
+            return (
+                f" {c['bad_signature']} signed frames were rejected: their signature does not "
+                "match --signing-key (is it the vehicle's key?)"
+            )
+        if c.get("unsigned"):
+            return (
+                f" {c['unsigned']} unsigned frames were rejected: --signing-key was given but "
+                "the vehicle does not sign (drop the key, or set it up on the vehicle)"
+            )
+        return ""
+
+    def check_heard(self, tries: int = 3, timeout_s: float = 1.0) -> None:
+        """Does the vehicle answer us? MAV_CMD_REQUEST_MESSAGE(AUTOPILOT_VERSION), up to
+        ``tries`` times; LinkError (naming --signing-key when the vehicle signs and we do
+        not) if it never ACKs."""
+        with contextlib.suppress(CommandRefused):  # a refusal is an answer: it hears us
+            self.checked(
+                mavlink.MAV_CMD_REQUEST_MESSAGE,
+                float(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION),
+                what="AUTOPILOT_VERSION",
+                timeout_s=timeout_s,
+                tries=tries,
+            )
 
     def add_hook(self, fn: Callable[[Message], None]) -> None:
         """Call ``fn(msg)`` for every message parsed from now on (all systems)."""
@@ -167,10 +240,16 @@ class CompanionLink(MavClient):
                 break
             except ClientTimeout:
                 if attempt == tries - 1:
+                    hint = ""
+                    if self.vehicle_signs and self.signing_key is None:
+                        hint = (
+                            ": the vehicle signs its messages and evidently drops our "
+                            "unsigned ones; " + SIGNING_HINT
+                        )
                     raise LinkError(
                         f"no COMMAND_ACK for {command_name(command)} from vehicle "
                         f"{self.vehicle_sysid} on {self.device} ({tries} tries, "
-                        f"{timeout_s:g} s each)"
+                        f"{timeout_s:g} s each){hint}"
                     ) from None
         if not ack.accepted:
             raise CommandRefused(command, ack.result, what)

@@ -7,7 +7,9 @@
   filters every wait on that system and component;
 - keeps the latest message of each type per (system, component), so that the target's
   GLOBAL_POSITION_INT never shadows the vehicle's;
-- sends COMMAND_LONG and waits for the COMMAND_ACK addressed to this client.
+- sends COMMAND_LONG and waits for the COMMAND_ACK addressed to this client;
+- on UDP, parses each datagram on its own (:mod:`.udp_input`): pymavlink's stream parser
+  lets one bad datagram swallow the start of the next good one.
 
 It sets no environment variable and leaves pymavlink's global dialect alone: the
 connection's encoder/parser is replaced by one of :mod:`sim.mavlink.protocol.dialect`.
@@ -25,6 +27,7 @@ from pymavlink import mavutil
 from sim.mavlink.protocol.dialect import mavlink, new_mav
 from sim.mavlink.protocol.ids import AUTOPILOT_COMPID, DEFAULT_VEHICLE_SYSID, is_vehicle_heartbeat
 from sim.mavlink.protocol.setpoint import velocity_setpoint
+from sim.mavlink.protocol.udp_input import DatagramInput, install
 
 Message = mavlink.MAVLink_message
 
@@ -65,6 +68,8 @@ class MavClient:
         self.conn.mav = mav
         self.conn.first_byte = False  # no auto-switch of the global dialect
         self.conn.WIRE_PROTOCOL_VERSION = "2.0"
+        self.input: DatagramInput | None = install(self.conn)
+        """UDP: the per-datagram parser, its pre-filter, peer lock and drop counts."""
         self.signing_key = signing_key
         if signing_key is not None:
             self.conn.setup_signing(signing_key, sign_outgoing=True)
