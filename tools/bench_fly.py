@@ -38,6 +38,26 @@ processes share):
 
 The first policy flies at every speedup, the others at the highest one. A flight lasts
 ``--duration`` vehicle seconds, or ``--max-wall`` wall seconds if that is shorter.
+
+**Flood mode** (``--flood RATE[,RATE...]``): what garbage on the link ``mavtrack fly``
+survives (issue 18 §2). Per row, ``mavtrack sim`` pushes to a relay in this process, which
+forwards both ways to a ``mavtrack fly --udp ... --takeoff`` process; once fly tracks (its
+first setpoint), the relay injects RATE datagrams/s of ``--flood-kinds`` garbage
+(:mod:`sim.mavlink.flood`: random bytes, or framed messages from other systems and
+bad-CRC frames claiming the vehicle) toward fly *from the address fly talks to*, for
+``--flood-duration`` wall seconds; fly then flies on for ``--flood-tail`` wall seconds.
+fly *keeps the vehicle* (and tracking) when it completes its steps (exit 0), never enters
+its heartbeat-lost failsafe (3 s of vehicle time without a heartbeat: it stops
+commanding), and the vehicle never goes :data:`MAX_SETPOINT_GAP_S` (1 s, PX4's
+COM_OF_LOSS_T) of vehicle time without a setpoint during the flood. Reported: the rate
+achieved, fly's exit and reason, the longest gap between vehicle heartbeats the relay
+forwarded during the flood (``hb gap``, wall s: what fly saw can only be worse), the
+setpoints the relay forwarded to the vehicle during the flood per vehicle second (20 when
+fly streams as usual) and their longest gap in vehicle seconds, fly's failsafe entries
+and its own link counts (``--json``'s ``link``: datagrams read, garbage, filtered, bad
+CRC).
+
+    python tools/bench_fly.py --flood 1000,3000,10000 --flood-duration 10 --speedup 5
 """
 
 from __future__ import annotations
@@ -393,6 +413,170 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+# --- flood mode ---------------------------------------------------------------------------
+
+
+def flood_row(kind: str, rate: float, args: argparse.Namespace) -> dict:
+    """One flight of ``mavtrack fly`` (a process) with ``rate`` datagrams/s of ``kind``
+    injected on its link from the vehicle's address once it tracks."""
+    import socket
+
+    from sim.mavlink.flood import Relay
+
+    reserve = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    reserve.bind(("127.0.0.1", 0))
+    ctl_port = reserve.getsockname()[1]
+    relay = Relay(ctl_port)
+    relay.start()
+    k = args.flood_speedup
+    lead_s = 1.0
+    steps = int(np.ceil((lead_s + args.flood_duration + args.flood_tail) * k))
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "mavtrack", "sim", "--udp", f"127.0.0.1:{relay.port}",
+         "--speedup", f"{k:g}", "--task", args.task, "--autopilot", args.autopilot,
+         "--quiet", *(["--seed", str(args.seed)] if args.seed is not None else [])],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    reserve.close()
+    fly = subprocess.Popen(
+        [sys.executable, "-m", "mavtrack", "fly", "--udp", f"127.0.0.1:{ctl_port}",
+         "--speedup", f"{k:g}", "--takeoff", "--alt", f"{args.alt:g}", "--steps", str(steps),
+         "--policy", args.policy_list[0], "--json", "-q"],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    stats = None
+    load = os.getloadavg()[0]
+    try:
+        if not relay.tracking.wait(60.0):
+            raise RuntimeError(f"fly did not start tracking: {fly.poll()}")
+        time.sleep(lead_s)
+        flooder = relay.flooder(rate, args.flood_duration, kind, seed=args.flood_seed)
+        flooder.start()
+        flooder.join()
+        stats = flooder.stats
+        out, err = fly.communicate(timeout=args.flood_tail + 60 + steps / k)
+    finally:
+        for proc in (fly, sim):
+            if proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+        sim.communicate()
+        relay.close()
+    doc = json.loads(out) if out.strip() else {}
+    flight = (doc.get("flights") or [{}])[0]
+    gap = relay.longest_heartbeat_gap(stats.started, stats.ended) if stats else None
+    sp_hz = (
+        relay.setpoint_count(stats.started, stats.ended) / (stats.duration_s * k)
+        if stats and stats.duration_s > 0
+        else None
+    )
+    sp_gap = relay.longest_setpoint_gap(stats.started, stats.ended) * k if stats else None
+    entries = flight.get("failsafe_entries") or {}
+    completed = fly.returncode == 0 and "completed" in flight.get("reason", "")
+    return {
+        "kind": kind,
+        "rate": rate,
+        "rate_achieved": stats.rate if stats else 0.0,
+        "sent": stats.sent if stats else 0,
+        "flood_s": stats.duration_s if stats else 0.0,
+        "speedup": k,
+        "exit_code": fly.returncode,
+        "reason": flight.get("reason", err.strip()[-200:]),
+        "survived": completed
+        and "heartbeat-lost" not in entries
+        and sp_gap is not None
+        and sp_gap < MAX_SETPOINT_GAP_S,
+        "max_setpoint_gap_vehicle_s": sp_gap,
+        "setpoint_hz_during_flood": sp_hz,
+        "steps": flight.get("steps"),
+        "steps_asked": steps,
+        "heartbeat_gap_s": gap,
+        "failsafe_entries": flight.get("failsafe_entries"),
+        "late_decisions": flight.get("late_decisions"),
+        "max_setpoint_gap_s": flight.get("max_setpoint_gap_s"),
+        "decision_latency_ms": flight.get("decision_latency_ms"),
+        "link": flight.get("link"),
+        "load": load,
+    }
+
+
+MAX_SETPOINT_GAP_S = 1.0
+"""Vehicle seconds: the longest gap between setpoints at the vehicle during a flood that
+still counts as tracking (PX4's COM_OF_LOSS_T default; ArduPilot's GUID_TIMEOUT is 3 s)."""
+FLOOD_COLUMNS = ("kind", "rate asked / achieved (/s)", "sent", "flood s", "kept vehicle",
+                 "exit", "reason", "hb gap s", "setpoints Hz / max gap s", "failsafes",
+                 "fly link: datagrams / garbage / filtered / bad crc", "load")  # fmt: skip
+
+
+def flood_cells(r: dict) -> list[str]:
+    link = r["link"] or {}
+    keys = ("datagrams", "garbage_datagrams", "filtered", "bad_crc")
+    counts = " / ".join(str(link.get(k, "-")) for k in keys) if link else "- (no counts)"
+    return [
+        r["kind"],
+        f"{r['rate']:g} / {r['rate_achieved']:.0f}",
+        str(r["sent"]),
+        f"{r['flood_s']:.1f}",
+        "yes" if r["survived"] else "NO",
+        str(r["exit_code"]),
+        r["reason"],
+        fmt(r["heartbeat_gap_s"]),
+        f"{fmt(r['setpoint_hz_during_flood'], 1)} / {fmt(r['max_setpoint_gap_vehicle_s'])}",
+        str(r["failsafe_entries"] or "none"),
+        counts,
+        f"{r['load']:.1f}",
+    ]
+
+
+def flood_main(args: argparse.Namespace) -> int:
+    rows = []
+    plan = [(kind, rate) for kind in args.flood_kind_list for rate in args.flood_rates]
+    for i, (kind, rate) in enumerate(plan):
+        print(f"bench_fly: flood row {i + 1}/{len(plan)}: {kind} at {rate:g}/s for "
+              f"{args.flood_duration:g} s", file=sys.stderr, flush=True)  # fmt: skip
+        rows.append(flood_row(kind, rate, args))
+    first_loss = {
+        kind: next((r["rate"] for r in rows if r["kind"] == kind and not r["survived"]), None)
+        for kind in args.flood_kind_list
+    }
+    doc = {"task": args.task, "cpus": os.cpu_count(), "argv": args.argv, "rows": rows,
+           "first_loss_rate": first_loss}  # fmt: skip
+    if args.save:
+        Path(args.save).write_text(json.dumps(doc, indent=1) + "\n", encoding="utf-8")
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    if args.markdown:
+        lines = ["| " + " | ".join(FLOOD_COLUMNS) + " |", "|" + "---|" * len(FLOOD_COLUMNS)]
+        lines += ["| " + " | ".join(flood_cells(r)) + " |" for r in rows]
+        print("\n".join(lines))
+    else:
+        from rich.console import Console
+        from rich.table import Table
+
+        t = Table(title=f"mavtrack fly under a flood, {args.task}, {args.autopilot}, "
+                  f"{args.flood_speedup:g}x, {os.cpu_count()} CPUs")  # fmt: skip
+        for col in FLOOD_COLUMNS:
+            t.add_column(col)
+        for r in rows:
+            t.add_row(*flood_cells(r))
+        console = Console()
+        console.width = max(console.width, 160)
+        console.print(t)
+    for kind, rate in first_loss.items():
+        tried = ", ".join(f"{r:g}" for r in args.flood_rates)
+        what = (
+            f"fly first lost the vehicle at {rate:g} datagrams/s"
+            if rate is not None
+            else f"fly kept the vehicle at every rate tried ({tried}/s)"
+        )
+        print(f"{kind}: {what}")
+    return 0
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         description="Decision latency, stream jitter and missed stream deadlines of "
@@ -418,7 +602,37 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--markdown", action="store_true", help="print the table as Markdown")
     p.add_argument("--save", metavar="FILE.json", help="also write the rows as JSON to FILE")
     p.add_argument("--raw", metavar="DIR", help="also save each row's per-setpoint logs (.npz)")
+    fl = p.add_argument_group("flood mode (issue 18 §2)")
+    fl.add_argument("--flood", metavar="RATE[,RATE...]",
+                    help="datagrams/s of garbage to inject on fly's link, one row per rate "
+                    "and kind (instead of the timing rows)")  # fmt: skip
+    fl.add_argument("--flood-duration", type=float, default=10.0, metavar="S",
+                    help="wall seconds of flood per row (default %(default)g)")  # fmt: skip
+    fl.add_argument("--flood-kinds", default="random,framed",
+                    help="comma list of random, framed, mixed (default %(default)s)")  # fmt: skip
+    fl.add_argument("--flood-tail", type=float, default=2.0, metavar="S",
+                    help="wall seconds fly flies on after it (default %(default)g)")  # fmt: skip
+    fl.add_argument("--flood-speedup", type=float, default=5.0, metavar="K",
+                    help="the simulator's speedup in flood rows (default %(default)g)")  # fmt: skip
+    fl.add_argument("--flood-seed", type=int, default=0, help="seed of the garbage")
+    fl.add_argument("--autopilot", choices=("ardupilot",), default="ardupilot",
+                    help="flood rows: the simulator's persona (ArduPilot: tracking starts "
+                    "with fly's first setpoint)")  # fmt: skip
     args = p.parse_args(argv)
+    args.argv = argv
+    if args.flood is not None:
+        try:
+            args.flood_rates = [float(r) for r in args.flood.split(",") if r.strip()]
+        except ValueError:
+            p.error(f"--flood must be numbers, got {args.flood!r}")
+        if not args.flood_rates or not all(0 < r <= 100_000 for r in args.flood_rates):
+            p.error("--flood rates must be in (0, 100000] datagrams/s")
+        args.flood_kind_list = [k.strip() for k in args.flood_kinds.split(",") if k.strip()]
+        bad = [k for k in args.flood_kind_list if k not in ("random", "framed", "mixed")]
+        if bad or not args.flood_kind_list:
+            p.error(f"--flood-kinds: unknown {bad or 'none given'}")
+        if not (args.flood_duration > 0 and args.flood_tail >= 0 and args.flood_speedup > 0):
+            p.error("--flood-duration and --flood-speedup must be positive")
     if args.quick:
         for k, v in QUICK.items():
             setattr(args, k, v)
@@ -441,6 +655,8 @@ def main(argv: list[str] | None = None) -> int:
     if argv[:1] == ["--serve-vehicle"]:
         return serve_vehicle(argv[1:])
     args = parse_args(argv)
+    if args.flood is not None:
+        return flood_main(args)
     plan = [(args.policy_list[0], k) for k in args.speedup_list]
     plan += [(p, max(args.speedup_list)) for p in args.policy_list[1:]]
     rows = []
