@@ -61,8 +61,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_signing_arguments(
         link,
         "sign everything we send, and accept only messages signed with it (as `mavtrack sim` "
-        "takes it; with --sim the simulator gets it too). A vehicle that signs while we do "
-        "not ends the flight at once with an error",
+        "takes it; with --sim the simulator gets it too). Without it, a vehicle that signs "
+        "and does not answer our unsigned commands ends the flight at once (exit 1)",
     )
     link.add_argument("--sysid", type=int, help="our system id (default: the vehicle's)")
     link.add_argument(

@@ -36,9 +36,8 @@ from sim.mavlink.protocol.dialect import mavlink
 Address = tuple[str, int]
 MAX_DATAGRAM = 65535
 RCVBUF_BYTES = 1 << 22
-"""Asked of the kernel (it caps the request at net.core.rmem_max): a 10,000/s flood of
-small datagrams fills Linux's 208 KiB default, charged about 1 KiB per datagram, in
-about 20 ms."""
+"""Asked of the kernel (it caps the request at net.core.rmem_max): Linux's 208 KiB
+default holds a few hundred small datagrams, about 20 ms of a 10,000/s flood."""
 MAX_DATAGRAMS_PER_CALL = 512
 """Datagrams one :meth:`DatagramInput.recv_msg` may read without finding a message
 before it returns None, so that a flood of garbage cannot keep its caller from its
