@@ -42,6 +42,7 @@ def test_fly_keeps_the_vehicle_and_tracks_under_a_flood(kind):
         assert code == 0, (flight.get("reason"), err[-2000:])
         assert flight["reason"] == f"completed {STEPS} steps" and flight["decisions"] >= STEPS
         assert "heartbeat-lost" not in flight["failsafe_entries"]
+        assert not [e for e in flight["events"] if "does not follow" in e["text"]]
         # setpoints kept streaming to the vehicle during the flood (20 Hz of vehicle time)
         during = [s for s in fl.proxy.setpoints() if st.started <= s.wall <= st.ended]
         expected = st.duration_s * SPEEDUP * 20.0

@@ -17,7 +17,7 @@ import threading
 import time
 
 import pytest
-from fly_harness import Fault, Flight, events
+from fly_harness import SETPOINT, Fault, Flight, events, header
 
 from mavtrack.cli import main
 from sim.mavlink.protocol.dialect import mavlink, new_mav
@@ -134,3 +134,28 @@ def test_a_wrong_key_is_named_as_such(capsys):
         fl.close()
     assert main(["fly", "--signing-key", "abcd"]) == 2
     assert "32 bytes" in capsys.readouterr().err
+
+
+def test_a_vehicle_that_ignores_our_setpoints_is_warned_about():
+    """Commands get through, setpoints do not (the proxy drops them, as a signing vehicle
+    drops unsigned ones): fly warns once, 10 s of vehicle time into tracking, that the
+    vehicle does not follow them."""
+    fl = Flight(speedup=SPEEDUP)
+    forward = fl.proxy._from_controller
+
+    def drop_setpoints(data: bytes) -> None:
+        h = header(data)
+        if h is None or h[2] != SETPOINT:
+            forward(data)
+
+    fl.proxy._from_controller = drop_setpoints
+    try:
+        fl.start_fly(*COMMON, "--steps", "20")
+        code, data, err = fl.wait_fly()
+        assert code == 0, err[-2000:]
+        warned = [e for e in events(data, "link") if "does not follow our setpoints" in e["text"]]
+        assert len(warned) == 1 and warned[0]["level"] == "WARN"
+        tracking = next(e for e in events(data, "tracking"))
+        assert 9.5 <= warned[0]["t_s"] - tracking["t_s"] <= 12.0
+    finally:
+        fl.close()

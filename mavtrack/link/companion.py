@@ -21,12 +21,16 @@ commands with their COMMAND_ACK) it adds what a companion computer needs:
 - MAVLink 2 signing: a vehicle that signs its messages while we hold no key is seen from
   its heartbeat, and :meth:`check_heard` tells whether it still answers us (ArduPilot
   drops unsigned messages on every link but USB: ``libraries/GCS_MAVLink/GCS_Signing.cpp``,
-  ``accept_unsigned_callback``).
+  ``accept_unsigned_callback``);
+- a warning when the vehicle evidently ignores our setpoints (it holds still while we
+  command speed).
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -35,6 +39,17 @@ from mavtrack.link.identity import Identity
 from sim.mavlink.protocol.client import Ack, ClientTimeout, MavClient, Message
 from sim.mavlink.protocol.dialect import command_name, mavlink, result_name
 from sim.mavlink.protocol.modes import Autopilot, ModeTable, mode_table
+
+FOLLOW_WINDOW_S = 10.0
+"""Vehicle seconds of setpoints of at least :data:`FOLLOW_MIN_SPEED` while the vehicle
+moves slower than :data:`FOLLOW_MAX_SPEED` before the link warns that it ignores them."""
+FOLLOW_MIN_SPEED = 1.0
+"""m/s. The controller's Eq. 1 setpoint is built from the measured state, so against a
+vehicle that holds still it commands a_max x dt (2 m/s on the paper's tasks)."""
+FOLLOW_MAX_SPEED = 0.5
+"""m/s: above a hovering copter's GPS velocity noise."""
+STREAM_FRESH_WALL_S = 0.25
+"""A setpoint sent this recently (wall) counts as streaming."""
 
 SIGNING_HINT = (
     "give the vehicle's MAVLink 2 signing key with --signing-key HEX or --signing-key-file "
@@ -93,6 +108,11 @@ class CompanionLink(MavClient):
         self.warnings: list[str] = []
         if self.input is not None:
             self.input.on_foreign = self._foreign
+        self._commanded: tuple[float, float] | None = None
+        """(speed, wall time) of the last velocity setpoint sent."""
+        self._ignored_since: float | None = None
+        self._ignored_warned = False
+        self.conn.message_hooks.append(self._watch_following)
 
     # --- identity and the vehicle --------------------------------------------------------
 
@@ -208,6 +228,42 @@ class CompanionLink(MavClient):
                 what="AUTOPILOT_VERSION",
                 timeout_s=timeout_s,
                 tries=tries,
+            )
+
+    def send_velocity(self, north_m_s: float, east_m_s: float, *args: Any, **kw: Any) -> None:
+        """:meth:`MavClient.send_velocity`, noted for the following check
+        (:meth:`_watch_following`)."""
+        super().send_velocity(north_m_s, east_m_s, *args, **kw)
+        self._commanded = (math.hypot(north_m_s, east_m_s), time.monotonic())
+
+    def _watch_following(self, _conn: object, msg: Message) -> None:
+        """Warn once when the vehicle evidently ignores our setpoints: for
+        :data:`FOLLOW_WINDOW_S` of its time, setpoints of at least :data:`FOLLOW_MIN_SPEED`
+        stream while its GLOBAL_POSITION_INT ground speed stays under
+        :data:`FOLLOW_MAX_SPEED` (a vehicle that drops them, e.g. unsigned ones, holds)."""
+        if (
+            self._ignored_warned
+            or msg.get_type() != "GLOBAL_POSITION_INT"
+            or msg.get_srcSystem() != self.vehicle_sysid
+            or msg.get_srcComponent() != self.vehicle_compid
+        ):
+            return
+        t, cmd = msg.time_boot_ms * 1e-3, self._commanded
+        speed = math.hypot(msg.vx, msg.vy) * 0.01
+        streaming = cmd is not None and time.monotonic() - cmd[1] < STREAM_FRESH_WALL_S
+        if not (streaming and cmd[0] >= FOLLOW_MIN_SPEED and speed < FOLLOW_MAX_SPEED):
+            self._ignored_since = None
+            return
+        if self._ignored_since is None or t < self._ignored_since:
+            self._ignored_since = t
+        if t - self._ignored_since >= FOLLOW_WINDOW_S:
+            self._ignored_warned = True
+            hint = "; " + SIGNING_HINT if self.vehicle_signs and self.signing_key is None else ""
+            self.warn(
+                f"vehicle {self.vehicle_sysid} does not follow our setpoints: for "
+                f"{FOLLOW_WINDOW_S:g} s of its time we commanded {FOLLOW_MIN_SPEED:g} m/s or "
+                f"more and it moved at under {FOLLOW_MAX_SPEED:g} m/s (is it in "
+                f"GUIDED/OFFBOARD, and does it accept our messages?){hint}"
             )
 
     def add_hook(self, fn: Callable[[Message], None]) -> None:
