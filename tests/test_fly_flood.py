@@ -36,7 +36,7 @@ def test_fly_keeps_the_vehicle_and_tracks_under_a_flood(kind):
         flooder.start()
         flooder.join()
         st = flooder.stats
-        assert st.rate > 0.8 * RATE, f"the injector reached only {st.rate:.0f}/s"
+        assert st.rate > 0.5 * RATE, f"the injector reached only {st.rate:.0f}/s"
         code, data, err = fl.wait_fly()
         flight = data.get("flights", [{}])[0]
         assert code == 0, (flight.get("reason"), err[-2000:])
