@@ -68,13 +68,16 @@ def free_cores() -> float:
 def pick_threads(members: int, bf16: bool, free: float | None = None) -> int:
     """torch intra-op threads for an update of ``members`` stacked agents.
 
-    One thread for a single bf16 agent (its 256-row bf16 products do not scale to two
-    threads, measured in docs/performance.md) and whenever less than a second core is
-    free (a second thread then waits on busy cores: 2-thread updates collapsed to a
-    tenth of their speed under load). Otherwise every free core, rounded down.
-    ``free`` defaults to :func:`free_cores` now.
+    One thread for a single agent, in bf16 or fp32 (docs/performance.md): its 256-row
+    products barely scale to a second thread (AMD EPYC, fp32, idle: 89 updates/s at one
+    thread, 100 at two, for 1.6 times the CPU), and a second thread that waits on a busy
+    core collapses the run (the same CPU under load: 85 s at one thread, 155 s at two, for
+    ``mavtrack train --algo td3 --episodes 20``). Stacked agents take every free core,
+    rounded down, and one whenever less than a second core is free. ``bf16`` is kept for
+    callers; the rule no longer depends on it. ``free`` defaults to :func:`free_cores` now.
     """
-    if members == 1 and bf16:
+    del bf16
+    if members == 1:
         return 1
     free = free_cores() if free is None else free
     return max(1, min(usable_cores(), int(free + 0.25)))
