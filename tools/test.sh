@@ -9,7 +9,10 @@ python -m ruff check .
 echo "== machine and numerics =="
 python -m mavtrack.learn.machine
 set +e
-python -m pytest -q --durations=15 "$@"
+# Two workers, one test module each at a time (module fixtures such as a shared simulator
+# stay in one process): most tests wait on loopback flights in vehicle time, so two keep
+# both cores busy. --durations lists the 15 slowest tests after the summary.
+python -m pytest -q -n "${PYTEST_WORKERS:-2}" --dist loadfile --durations=15 "$@"
 rc=$?
 set -e
 if [ "$rc" -eq 5 ]; then
