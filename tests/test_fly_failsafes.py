@@ -55,7 +55,7 @@ def zero(s) -> bool:
     return s.vn == 0.0 and s.ve == 0.0
 
 
-def test_target_lost_hovers_then_loiters_and_exits_5(flight):
+def test_target_lost_hovers_then_brakes_and_exits_5(flight):
     fl = flight()
     fault = Fault("target", FAULT_AT)
     fl.proxy.faults.append(fault)
@@ -71,15 +71,15 @@ def test_target_lost_hovers_then_loiters_and_exits_5(flight):
     assert 2.95 <= lost["t_s"] - last_fix < 4.0  # 3 s, + a loop pass (two clock estimates)
     hover = [s for s in fl.proxy.setpoints() if s.stamp_s >= lost["t_s"] + MARGIN]
     assert hover and all(zero(s) for s in hover)  # hover: zero velocity from then on
-    loiter = fl.proxy.commands(mavlink.MAV_CMD_DO_SET_MODE)[-1]
-    assert loiter.p2 == CopterMode.LOITER
-    assert 5.0 <= loiter.vehicle_t - lost["t_s"] < 6.0  # --lost-hold 5
-    assert sim["vehicle"]["mode"] == "LOITER"
+    brake = fl.proxy.commands(mavlink.MAV_CMD_DO_SET_MODE)[-1]
+    assert brake.p2 == CopterMode.BRAKE  # holds height with the stick at minimum
+    assert 5.0 <= brake.vehicle_t - lost["t_s"] < 6.0  # --lost-hold 5
+    assert sim["vehicle"]["mode"] == "BRAKE"
     first_hover = hover[0]
     report("target lost -> hover (from the last fix)", first_hover.stamp_s - last_fix,
            first_hover.wall - fault.last_forwarded_wall)  # fmt: skip
-    report("target lost -> LOITER (after --lost-hold 5)", loiter.vehicle_t - last_fix,
-           loiter.wall - fault.last_forwarded_wall)  # fmt: skip
+    report("target lost -> BRAKE (after --lost-hold 5)", brake.vehicle_t - last_fix,
+           brake.wall - fault.last_forwarded_wall)  # fmt: skip
 
 
 def test_stale_telemetry_sends_zero_velocity_then_resumes(flight):
@@ -122,7 +122,7 @@ def test_heartbeat_loss_stops_commanding_and_exits_3(flight):
     assert 2.95 <= lost["t_s"] - last_hb < 4.2  # 3 s, + up to 1 s heartbeat period
     last_sp = fl.proxy.setpoints()[-1]
     assert last_sp.stamp_s <= lost["t_s"] + MARGIN  # not one setpoint after
-    assert not fl.proxy.commands(mavlink.MAV_CMD_DO_SET_MODE)[1:]  # no LOITER either
+    assert not fl.proxy.commands(mavlink.MAV_CMD_DO_SET_MODE)[1:]  # no BRAKE either
     assert 5.95 <= end["t_s"] - last_hb < 7.2
     report("heartbeat lost -> setpoints stopped (from the last heartbeat)",
            last_sp.stamp_s - last_hb, last_sp.wall - fault.last_forwarded_wall)  # fmt: skip
@@ -203,8 +203,8 @@ def test_without_takeoff_it_waits_for_the_pilot_and_only_then_commands(flight):
     assert not [s for s in before if s.kind == "setpoint" or s.command in flight_cmds]
     sps = fl.proxy.setpoints()
     assert sps and any(not zero(s) for s in sps)  # it tracked once the pilot handed over
-    # its own commands came only at the end: zero velocity, then LOITER
-    assert [s.p2 for s in fl.proxy.commands(mavlink.MAV_CMD_DO_SET_MODE)] == [CopterMode.LOITER]
+    # its own commands came only at the end: zero velocity, then BRAKE
+    assert [s.p2 for s in fl.proxy.commands(mavlink.MAV_CMD_DO_SET_MODE)] == [CopterMode.BRAKE]
 
 
 @pytest.mark.parametrize(("sig", "land"), [(signal.SIGINT, False), (signal.SIGTERM, True)])
@@ -221,7 +221,7 @@ def test_ctrl_c_and_sigterm_stop_the_vehicle_well(flight, sig, land):
     assert out["flights"][0]["reason"] == f"interrupted ({name})"
     after = [s for s in fl.proxy.setpoints() if s.wall > t_sig_wall]
     mode_cmd = fl.proxy.commands(mavlink.MAV_CMD_DO_SET_MODE)[-1]
-    want = CopterMode.LAND if land else CopterMode.LOITER
+    want = CopterMode.LAND if land else CopterMode.BRAKE
     assert mode_cmd.p2 == want and sim["vehicle"]["mode"] == want.name
     first_zero = next(s for s in after if zero(s))
     assert all(zero(s) for s in after if s.wall >= first_zero.wall)

@@ -81,7 +81,7 @@ def test_the_vehicle_holds_at_the_fence(flight):
     assert r_max > radius - 50.0  # it flew out to the fence (from 300 m), it did not idle
     assert f["fence_holds"] >= 3
     assert "hold at the 400 m fence" in first_event(out, "fence", "hold at")["text"]
-    assert sim["vehicle"]["mode"] == "LOITER"  # and it stopped well
+    assert sim["vehicle"]["mode"] == "BRAKE"  # and it stopped well
 
 
 def test_max_speed_caps_the_measured_ground_speed(flight):

@@ -1,7 +1,7 @@
 """``mavtrack fly --sim``: the README's main job, end to end over real loopback UDP.
 
 One episode per case: it takes off, captures (d < 100 m), holds, stops well (zero
-velocity, then LOITER / HOLD), and its metrics come close to ``mavtrack eval`` with the
+velocity, then BRAKE / HOLD), and its metrics come close to ``mavtrack eval`` with the
 same policy, task, seed and steps. Pursuit on ArduPilot (150 steps at 5x) and on PX4
 (sysid 7, 100 steps at 3x), and the shipped learned ``residual-pursuit.npz`` on
 ArduPilot (150 steps at 5x), all from 20 m, about 35 s each. Slow speedups, because the
@@ -80,13 +80,13 @@ def test_one_sim_episode_captures_holds_and_stops_well(episode):
     # The frame came from HOME_POSITION, the sim's arena origin.
     assert f["frame"]["source"] == "HOME_POSITION"
     kinds = [(e["kind"], e["text"]) for e in f["events"]]
-    offboard, hold = ("OFFBOARD", "HOLD") if px4 else ("GUIDED", "LOITER")
+    offboard, hold = ("OFFBOARD", "HOLD") if px4 else ("GUIDED", "BRAKE")
     if px4:  # AUTO.TAKEOFF, then OFFBOARD at the top (hold setpoints stream since takeoff)
         assert ("mode", "HOLD -> AUTO.TAKEOFF") in kinds
         assert any(k == "mode" and t.endswith("-> OFFBOARD (ACKed)") for k, t in kinds)
     else:
         assert ("mode", "STABILIZE -> GUIDED") in kinds
-    assert ("mode", f"{offboard} -> {hold}") in kinds  # zero velocity, then LOITER / HOLD
+    assert ("mode", f"{offboard} -> {hold}") in kinds  # zero velocity, then BRAKE / HOLD
     assert any(k == "exit" and f"zero velocity, then {hold}" in t for k, t in kinds)
     # A loaded machine may starve a process for 0.1 s wall (1 vehicle s at 10x): a brief
     # stale-telemetry hover is then the right reaction. Nothing else may fire.

@@ -132,9 +132,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="hold instead of leaving this circle around the origin",
     )
     flight.add_argument(
+        "--exit-mode",
+        choices=("auto", "brake", "guided", "loiter", "hold", "land"),
+        default="auto",
+        help="how the flight ends, after a zero-velocity setpoint: auto (default) is BRAKE "
+        "on ArduPilot and HOLD on PX4, both hold position and height whatever the throttle "
+        "stick; guided stays in GUIDED on zero velocity (ArduPilot); loiter/hold is "
+        "LOITER (it sinks with the stick at minimum) or HOLD; land lands",
+    )
+    flight.add_argument(
         "--land-on-exit",
         action="store_true",
-        help="LAND instead of LOITER/HOLD when the flight ends",
+        help="the same as --exit-mode land",
     )
     fs = p.add_argument_group("failsafes (vehicle seconds; docs/fly.md)")
     fs.add_argument(
@@ -149,7 +158,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=10.0,
         metavar="S",
         help="after the target is lost (3 s without a fix), hover this long, then "
-        "LOITER/HOLD and end (default %(default)g)",
+        "the --exit-mode (BRAKE/HOLD) and end (default %(default)g)",
     )
     fs.add_argument(
         "--target-timeout",
@@ -190,6 +199,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=("ardupilot", "px4"),
         default="ardupilot",
         help="the simulator's persona (default %(default)s)",
+    )
+    sim.add_argument(
+        "--vehicle-model",
+        choices=("firmware", "ideal"),
+        default="firmware",
+        help="the simulator's vehicle: firmware (default) flies velocity commands as "
+        "ArduCopter/PX4 do (acceleration, jerk and yaw-rate limits, the speed cap); ideal "
+        "is the env's Eq. 1 exactly, to compare one for one",
+    )
+    sim.add_argument(
+        "--rc-throttle",
+        type=int,
+        default=1000,
+        metavar="PWM",
+        help="the simulator's RC throttle input, us (default %(default)s, SITL's: the "
+        "stick at minimum, so ArduPilot LOITER descends)",
     )
     sim.add_argument("--task", default="task1", help="built-in task or .toml file (default task1)")
     sim.add_argument(
@@ -275,7 +300,7 @@ def build_config(args: argparse.Namespace, policy: Any):
                 heartbeat_grace_s=args.heartbeat_grace,
                 resume_on_guided=args.resume_on_guided,
             ),
-            land_on_exit=args.land_on_exit,
+            exit_mode="land" if args.land_on_exit else args.exit_mode,
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None
@@ -307,6 +332,10 @@ def _validate(args: argparse.Namespace) -> None:
         raise CLIError("--vehicle-sysid must be in 1..254")
     if args.connect_timeout <= 0:
         raise CLIError("--connect-timeout must be positive")
+    if args.land_on_exit and args.exit_mode not in ("auto", "land"):
+        raise CLIError("--land-on-exit contradicts --exit-mode: give one")
+    if not 800 <= args.rc_throttle <= 2200:
+        raise CLIError("--rc-throttle must be in [800, 2200] us")
     if (args.spawn or args.viewer) and not args.record and args.episodes > 1:
         raise CLIError("live viewing streams one flight: use --episodes 1")
     if args.sim:
@@ -374,7 +403,7 @@ class Output:
 
 
 class _Signals:
-    """SIGINT/SIGTERM ask the current controller to stop well (zero velocity, LOITER)."""
+    """SIGINT/SIGTERM ask the current controller to stop well (zero velocity, the exit mode)."""
 
     def __init__(self) -> None:
         self.controller = None
@@ -522,6 +551,8 @@ def _run(args: argparse.Namespace) -> int:
                 "task": args.task,
                 "seed": args.seed,
                 "autopilot": args.autopilot,
+                "vehicle_model": args.vehicle_model,
+                "rc_throttle": args.rc_throttle,
                 "speedup": config.speedup,
             }
         sc = config.scales
@@ -543,7 +574,10 @@ def _run(args: argparse.Namespace) -> int:
         rows.append(("mean", summary_dict(results, rp.capture_radius_m)))
     title = f"policy {getattr(policy, 'name', args.policy)}"
     if args.sim:
-        title += f", {args.task}, {len(results)} episode(s) over MAVLink ({args.autopilot})"
+        title += (
+            f", {args.task}, {len(results)} episode(s) over MAVLink ({args.autopilot}, "
+            f"{args.vehicle_model} vehicle model)"
+        )
     out.print(metrics_table(rows, title))
     for i, r in enumerate(results):
         c = r.counters
@@ -577,10 +611,24 @@ def _fly_sim(args, config, policy, out: Output, signals: _Signals) -> list:
             raise FlyFailed(str(exc)) from None
         child = SimChild(
             link.local_port,
-            SimChildConfig(args.task, seed, config.speedup, args.autopilot, args.sim_arg),
+            SimChildConfig(
+                args.task,
+                seed,
+                config.speedup,
+                args.autopilot,
+                args.sim_arg,
+                vehicle_model=args.vehicle_model,
+                rc_throttle=args.rc_throttle,
+            ),
         )
         try:
-            meta = {"task": args.task, "seed": seed, "episode": i, "policy": args.policy}
+            meta = {
+                "task": args.task,
+                "seed": seed,
+                "episode": i,
+                "policy": args.policy,
+                "vehicle_model": args.vehicle_model,
+            }
             result = fly_once(
                 args,
                 config,

@@ -10,10 +10,10 @@ any ``--speedup``. Checked every loop pass, highest priority first:
 - telemetry stale: no vehicle GLOBAL_POSITION_INT for ``telemetry_timeout_s`` (1 s):
   zero-velocity setpoint until it is fresh again.
 - target lost: no target fix for ``target_timeout_s`` (3 s, AP_Follow's): hover; after
-  ``lost_hold_s`` (10 s) more, LOITER / HOLD and end (exit 5).
+  ``lost_hold_s`` (10 s) more, the exit mode (BRAKE / HOLD) and end (exit 5).
 - a policy output that is NaN, infinite or outside [-1, 1]: never sent, the step holds
   (zero velocity), counted.
-- Ctrl-C / SIGTERM: zero velocity, then LOITER / HOLD (LAND with ``land_on_exit``), exit 0.
+- Ctrl-C / SIGTERM: zero velocity, then the exit mode (BRAKE / HOLD by default), exit 0.
 
 The table with measured reaction times is in ``docs/fly.md``.
 

@@ -24,11 +24,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
+from mavtrack.fly.autopilots import EXIT_MODES, ExitPlan, driver_for
 from mavtrack.fly.clock import VehicleClock
 from mavtrack.fly.failsafe import (
     EXIT_ERROR,
@@ -43,25 +44,32 @@ from mavtrack.fly.failsafe import (
     Inputs,
     assess,
 )
+from mavtrack.fly.rates import RateWatchdog
 from mavtrack.fly.setpoints import SafetyLimits, Setpoint, decide_setpoint
 from mavtrack.fly.state import ArenaFrame, VehicleEstimate
 from mavtrack.fly.target import TargetTracker
-from mavtrack.link.companion import CompanionLink, LinkError
+from mavtrack.link.companion import CommandRefused, CompanionLink, LinkError
 from mavtrack.policy import Policy
 from sim.dynamics import HEADING
+from sim.mavlink.protocol.client import ClientTimeout
 from sim.mavlink.protocol.dialect import mavlink
 from sim.mavlink.protocol.geo import GeoPoint
-from sim.mavlink.protocol.modes import Autopilot, is_armed
+from sim.mavlink.protocol.modes import is_armed
 from sim.tracking import ObservationScales, RewardParams, distance, los_angle, observation
 from sim.tracking import reward_terms as eq9_terms
 
 LANDED_IN_AIR = mavlink.MAV_LANDED_STATE_IN_AIR
 MSG_HOME_POSITION = mavlink.MAVLINK_MSG_ID_HOME_POSITION
 RECORD_TELEMETRY_HZ = 5.0
+"""Measured telemetry rows recorded per vehicle second (between decisions)."""
 HEARTBEAT_WALL_FLOOR_S = 3.0
 """Before tracking, at a speedup above 1: wall seconds without a heartbeat before the
 heartbeat grace can end a flight (``FlightController._heartbeat_gone``)."""
-"""Measured telemetry rows recorded per vehicle second (between decisions)."""
+RATE_REQUEST_WALL_S = (1.0, 2.0, 3.0)
+"""Wall seconds to wait for each SET_MESSAGE_INTERVAL ACK before the flight (a vehicle
+still starting up, e.g. a simulator on a busy host, may be slow to answer the first)."""
+MSG_GPI = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+MSG_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
 USED_MESSAGES = frozenset(
     getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
     for name in (
@@ -96,7 +104,11 @@ class FlightConfig:
     reward_params: RewardParams = RewardParams()
     safety: SafetyLimits = field(default_factory=SafetyLimits)
     failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
-    land_on_exit: bool = False
+    exit_mode: str = "auto"
+    """How the flight ends (``--exit-mode``): ``auto`` is BRAKE on ArduPilot, HOLD on
+    PX4, both holding height whatever the throttle stick (:mod:`mavtrack.fly.autopilots`)."""
+    course_speed_m_s: float = 1.0
+    """Eq. 4's heading is the course over ground above this ground speed, the nose below."""
     takeoff_timeout_s: float | None = None
     """Vehicle seconds for the climb; default altitude / 1 m/s + 30 s."""
     pilot_timeout_s: float | None = None
@@ -119,6 +131,14 @@ class FlightConfig:
             raise ValueError("telemetry rate must be in [0.5, 50] Hz")
         if not self.speedup > 0:
             raise ValueError("speedup must be positive")
+        if self.exit_mode not in EXIT_MODES:
+            raise ValueError(f"exit mode must be one of {', '.join(EXIT_MODES)}")
+        if not self.course_speed_m_s >= 0:
+            raise ValueError("course speed threshold must be >= 0")
+
+    @property
+    def land_on_exit(self) -> bool:
+        return self.exit_mode == "land"
 
 
 @dataclass
@@ -168,6 +188,13 @@ class FlightResult:
     """Per decision sent: (t_k vehicle s, wall clock just before its send)."""
     sim_summary: str | None = None
     """``--sim``: the simulator's exit line."""
+    telemetry: dict[str, Any] = field(default_factory=dict)
+    """The rate watchdog's view at the end: asked and received Hz, re-asserts; and
+    ``tracking_gpi_hz``, vehicle GLOBAL_POSITION_INT received per tracked second."""
+    exit_mode: str | None = None
+    """The mode the flight ended in (or ``GUIDED``: left in it on zero velocity)."""
+    vehicle_speed_cap_m_s: float | None = None
+    """The vehicle's own speed limit read at start (PX4 MPC_XY_VEL_MAX), if any."""
 
 
 class _Rate:
@@ -212,7 +239,23 @@ class FlightController:
         self.wall0 = wall()
         self.clock = VehicleClock(config.speedup, wall)
         self.modes = link.modes
+        self.autopilot = driver_for(link.modes)
         self.limits = config.scales.limits
+        self.safety = config.safety
+        """``config.safety`` with the vehicle's own speed cap (PX4 MPC_XY_VEL_MAX) folded in."""
+        self.exit_plan: ExitPlan | None = None
+        self.ended_in: str | None = None
+        self.hold_alt_m: float | None = None
+        """The height tracking holds (the takeoff altitude, or where the pilot handed over)."""
+        self.rates = RateWatchdog(
+            {
+                MSG_GPI: ("GLOBAL_POSITION_INT", config.telemetry_hz),
+                MSG_ATTITUDE: ("ATTITUDE", config.telemetry_hz),
+            }
+        )
+        self.tracking_gpi = 0
+        self._hold_stream = False
+        """While set, each stream slot re-sends a hold built at the current nose."""
         self.frame: ArenaFrame | None = None
         self.estimate: VehicleEstimate | None = None
         self.tracker: TargetTracker | None = None
@@ -274,6 +317,9 @@ class FlightController:
             elif kind == "GLOBAL_POSITION_INT":
                 t = msg.time_boot_ms * 1e-3
                 self.telemetry_t = t
+                self.rates.on_message(MSG_GPI, self.clock.now())
+                if self.track_t0 is not None and self.phase == "tracking":
+                    self.tracking_gpi += 1
                 if self.estimate is not None:
                     self.estimate.on_global_position(msg, t)
                     fix = self.estimate.fix
@@ -281,6 +327,7 @@ class FlightController:
                         self._next_rec_t = t + 1.0 / RECORD_TELEMETRY_HZ
                         self.recorder.log_telemetry(t, self.estimate.state_at(t), fix.vn, fix.ve)
             elif kind == "ATTITUDE":
+                self.rates.on_message(MSG_ATTITUDE, self.clock.now())
                 if self.estimate is not None:
                     self.estimate.on_attitude(msg, msg.time_boot_ms * 1e-3)
             elif kind == "EXTENDED_SYS_STATE":
@@ -299,9 +346,13 @@ class FlightController:
         self.heartbeat_wall = self.wall()
         self.armed = is_armed(msg.base_mode)
         if msg.custom_mode != self.mode:
-            old = "-" if self.mode is None else self.modes.name(self.mode)
-            self.mode = msg.custom_mode
-            self.event("mode", f"{old} -> {self.modes.name(self.mode)}")
+            self.note_mode(msg.custom_mode)
+
+    def note_mode(self, custom_mode: int, how: str = "") -> None:
+        """The vehicle is in ``custom_mode`` (a heartbeat said so, or an ACK: ``how``)."""
+        old = "-" if self.mode is None else self.modes.name(self.mode)
+        self.mode = custom_mode
+        self.event("mode", f"{old} -> {self.modes.name(custom_mode)}{' ' + how if how else ''}")
 
     def event(self, kind: str, text: str, level: str = "INFO") -> Event:
         t = self.clock.now()
@@ -315,9 +366,19 @@ class FlightController:
 
     # --- output -------------------------------------------------------------------------
 
+    def stream_hold(self) -> None:
+        """Stream hold setpoints from now on, each at the nose of the moment (PX4 wants
+        a stream before OFFBOARD; a frozen heading would turn the vehicle on entry)."""
+        self.stream = Setpoint.hold(self._nose())
+        self.stream_enabled = True
+        self._hold_stream = True
+
+    def _nose(self) -> float:
+        return self.estimate.nose_rad if self.estimate is not None else 0.0
+
     def _send_setpoint(self, sp: Setpoint) -> None:
         now = self.clock.now()
-        self.link.send_velocity(sp.vn, sp.ve, yaw_rad=sp.yaw, time_boot_ms=int(now * 1000))
+        self.autopilot.send_setpoint(self, sp, int(now * 1000))
         self.counters.setpoints += 1
         if self.phase == "tracking" and self._last_setpoint_t is not None:
             gap = now - self._last_setpoint_t
@@ -337,6 +398,7 @@ class FlightController:
             self.link.send_heartbeat()
             self.next_heartbeat_t = now + 1.0 / self.link.identity.heartbeat_hz
         self._stream_if_due()  # the poll may have moved the clock past a slot
+        self._watch_rates(now)
         wall = self.wall()
         if self.on_status is not None and wall >= self.next_status_wall:
             self.next_status_wall = wall + self.cfg.status_period_s
@@ -352,8 +414,34 @@ class FlightController:
             slot = self.next_stream_t
             missed = int((now - slot) / period)
             self.counters.missed_stream_slots += missed
+            if self._hold_stream:
+                self.stream = Setpoint.hold(self._nose())
             self._send_setpoint(self.stream)
             self.next_stream_t = slot + (missed + 1) * period
+
+    def _watch_rates(self, now: float) -> None:
+        """Re-assert the telemetry rates the watchdog finds fallen (:mod:`.rates`)."""
+        for msg_id, measured, first in self.rates.due(now):
+            self._ask_rate(msg_id)
+            if first:
+                name = self.rates.streams[msg_id].name
+                self.event(
+                    "rates",
+                    f"{name} arrives at {measured:.1f} Hz, asked {self.cfg.telemetry_hz:g} Hz "
+                    "(another GCS's REQUEST_DATA_STREAM?): asking again whenever it falls",
+                    "WARN",
+                )
+
+    def _ask_rate(self, msg_id: int) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL without waiting (its ACK comes through the hooks)."""
+        self.link.send_command(
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / self.cfg.telemetry_hz
+        )
+
+    def pump_for(self, vehicle_s: float) -> None:
+        """Serve the link for ``vehicle_s`` vehicle seconds."""
+        t_end = self.clock.now() + vehicle_s
+        self._pump_until(lambda: self.clock.now() >= t_end, None, "", False, False)
 
     def _stream_due_at(self) -> float | None:
         """Vehicle time of the next stream re-send; None when nothing streams or when the
@@ -442,13 +530,11 @@ class FlightController:
     def prepare(self) -> None:
         """Arena frame, a first fix and the telemetry rates."""
         self.phase = "preparing"
-        for msg_id in (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTITUDE):
-            if not self.link.set_message_interval(msg_id, self.cfg.telemetry_hz):
-                self.event(
-                    "rates",
-                    f"vehicle refused {self.cfg.telemetry_hz:g} Hz for msg {msg_id}",
-                    "WARN",
-                )
+        try:
+            self.exit_plan = self.autopilot.exit_mode(self.cfg.exit_mode)
+        except ValueError as exc:
+            raise FlightError(f"--exit-mode {self.cfg.exit_mode}: {exc}") from None
+        self._request_rates()
         if self.cfg.origin is not None:
             self.frame = ArenaFrame(self.cfg.origin, "--origin")
         else:
@@ -473,7 +559,7 @@ class FlightController:
         self.event(
             "frame", f"arena origin {o.lat_deg:.7f},{o.lon_deg:.7f} from {self.frame.source}"
         )
-        self.estimate = VehicleEstimate(self.frame)
+        self.estimate = VehicleEstimate(self.frame, self.cfg.course_speed_m_s)
         self.tracker = TargetTracker(
             self.frame, self.cfg.target_sysid, self.cfg.failsafe.target_timeout_s
         )
@@ -484,6 +570,46 @@ class FlightController:
         if att is not None:
             self.estimate.on_attitude(att, att.time_boot_ms * 1e-3)
         self._pump_until(lambda: self.estimate.fix is not None, 10.0, "waiting for a position fix")
+        self.autopilot.check_parameters(self)
+        cap = self.autopilot.speed_cap_m_s
+        if cap is not None and cap < self.limits.speed_max:
+            mine = self.safety.max_speed_m_s
+            capped = cap if mine is None else min(mine, cap)
+            self.safety = replace(self.safety, max_speed_m_s=capped)
+
+    def _request_rates(self) -> None:
+        """SET_MESSAGE_INTERVAL for GLOBAL_POSITION_INT and ATTITUDE, each ACK waited for
+        in wall time (:data:`RATE_REQUEST_WALL_S`); a refusal is said, a missing ACK is
+        left to the rate watchdog, which asks again while the rate is low."""
+        names = {MSG_GPI: "GLOBAL_POSITION_INT", MSG_ATTITUDE: "ATTITUDE"}
+        hz = self.cfg.telemetry_hz
+        for msg_id, name in names.items():
+            ack = None
+            for wait_s in RATE_REQUEST_WALL_S:
+                try:
+                    ack = self.link.command(
+                        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                        float(msg_id),
+                        1e6 / hz,
+                        timeout_s=wait_s,
+                    )
+                    break
+                except ClientTimeout:
+                    continue
+            if ack is None:
+                self.event(
+                    "rates",
+                    f"no ACK for {hz:g} Hz of {name} in {sum(RATE_REQUEST_WALL_S):g} s wall: "
+                    "the rate watchdog will ask again",
+                    "WARN",
+                )
+            elif not ack.accepted:
+                self.event(
+                    "rates",
+                    f"vehicle refused {hz:g} Hz of {name} (MAV_RESULT {ack.result})",
+                    "WARN",
+                )
+        self.rates.start(self.clock.now())
 
     def _airborne(self) -> bool:
         """At the tracking altitude (within 1 m) and no longer climbing; notes the fix's
@@ -499,7 +625,6 @@ class FlightController:
     def takeoff(self) -> None:
         """Mode, arm, climb to the tracking altitude; every ACK checked."""
         self.phase = "takeoff"
-        link, modes = self.link, self.modes
         if self.armed:
             raise FlightError(
                 "--takeoff needs a disarmed vehicle on the ground; it is armed "
@@ -507,77 +632,18 @@ class FlightController:
             )
         alt = self.cfg.altitude_m
         wall_start = self.wall()
-        if modes.autopilot is Autopilot.ARDUPILOT:
-            self.expected_mode = modes.offboard
-            link.set_mode(modes.offboard)
-            link.checked(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, what="arm")
-            link.checked(
-                mavlink.MAV_CMD_NAV_TAKEOFF,
-                0,
-                0,
-                0,
-                0,
-                0,
-                0,
-                alt,
-                what=f"takeoff to {alt:g} m",
-                tries=1,
-            )
-        else:
-            self._px4_takeoff(alt)
+        self.autopilot.takeoff(self, alt)
         self.event("takeoff", f"climbing to {alt:g} m")
         timeout = self.cfg.takeoff_timeout_s or alt / 1.0 + 30.0
         self._pump_until(self._airborne, timeout, f"climbing to {alt:g} m")
-        if modes.autopilot is Autopilot.PX4:
-            self._px4_enter_offboard()
+        self.autopilot.enter_velocity_mode(self)
         self.track_t0 = self.airborne_t
+        self.hold_alt_m = alt
         self.takeoff_wall_s = self.wall() - wall_start
         self.event(
             "airborne",
             f"at {self.estimate.fix.rel_alt_m:.1f} m in {self.takeoff_wall_s:.2f} s wall",
         )
-
-    def _px4_takeoff(self, alt: float) -> None:
-        """PX4: MIS_TAKEOFF_ALT then NAV_TAKEOFF with NaN altitude (MAVSDK's way); if the
-        parameter is unknown, NAV_TAKEOFF with the AMSL altitude PX4 expects in param7."""
-        link = self.link
-        link.checked(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, what="arm")
-        try:
-            echoed = link.param_set("MIS_TAKEOFF_ALT", alt, timeout_s=1.0)
-        except Exception:
-            echoed = None
-        if echoed is not None and abs(echoed - alt) < 0.01:
-            p7 = math.nan
-        else:
-            home_alt = self.home_msg.altitude * 1e-3 if self.home_msg is not None else 0.0
-            p7 = home_alt + alt
-        nan = math.nan
-        link.checked(
-            mavlink.MAV_CMD_NAV_TAKEOFF,
-            nan,
-            0,
-            0,
-            nan,
-            nan,
-            nan,
-            p7,
-            what=f"takeoff to {alt:g} m",
-            tries=1,
-        )
-        # The offboard signal PX4 wants before OFFBOARD: hold setpoints from now on (PX4
-        # ignores them in AUTO.TAKEOFF).
-        self.stream = Setpoint.hold(self.estimate.heading_rad)
-        self.stream_enabled = True
-
-    def _px4_enter_offboard(self) -> None:
-        """OFFBOARD once at altitude; the hold stream runs since the takeoff (PX4 refuses
-        OFFBOARD without it). An ACCEPTED ACK counts as the mode until the next heartbeat
-        says otherwise, so tracking starts at once."""
-        self.expected_mode = self.modes.offboard
-        self.link.set_mode(self.modes.offboard)
-        old = "-" if self.mode is None else self.modes.name(self.mode)
-        self.mode = self.modes.offboard
-        self.event("mode", f"{old} -> {self.modes.name(self.mode)} (ACKed)")
 
     def wait_for_pilot(self) -> None:
         """Without ``--takeoff``: armed, airborne and in GUIDED/OFFBOARD, set by the pilot."""
@@ -586,20 +652,20 @@ class FlightController:
             "waiting",
             f"for the pilot to arm, take off and switch to {self.modes.name(self.modes.offboard)}",
         )
-        px4 = self.modes.autopilot is Autopilot.PX4
+        needs_stream = self.autopilot.needs_stream_before_offboard
 
         def ready() -> bool:
             fix = self.estimate.fix
             flying = fix is not None and (self.landed_state == LANDED_IN_AIR or fix.rel_alt_m > 2.0)
-            if px4 and self.armed and flying and not self.stream_enabled:
+            if needs_stream and self.armed and flying and not self.stream_enabled:
                 # PX4 refuses OFFBOARD unless setpoints already stream.
-                self.stream = Setpoint.hold(self.estimate.heading_rad)
-                self.stream_enabled = True
+                self.stream_hold()
                 self.event("stream", "streaming hold setpoints so the pilot can engage OFFBOARD")
             return self.armed and flying and self.mode == self.modes.offboard
 
         self._pump_until(ready, self.cfg.pilot_timeout_s, "waiting for the pilot")
         self.expected_mode = self.modes.offboard
+        self.hold_alt_m = self.estimate.fix.rel_alt_m
 
     # --- tracking -----------------------------------------------------------------------
 
@@ -619,7 +685,7 @@ class FlightController:
         entries = self.counters.failsafe_entries
         if new is not Failsafe.OK:
             entries[new.value] = entries.get(new.value, 0) + 1
-        hold_heading = self.estimate.heading_rad
+        hold_heading = self._nose()
         if new is Failsafe.OK:
             self.event("failsafe", f"{old.value} cleared: tracking")
             self.stream_enabled = True
@@ -649,6 +715,9 @@ class FlightController:
         last_action = np.zeros(2)
         last_sp: Setpoint | None = None
         self.stream_enabled = True
+        self._hold_stream = False
+        if self.hold_alt_m is None and self.estimate.fix is not None:
+            self.hold_alt_m = self.estimate.fix.rel_alt_m
         while True:
             if self.stop_request is not None:
                 return EXIT_OK, f"interrupted ({self.stop_request})"
@@ -694,9 +763,9 @@ class FlightController:
                 if fs is Failsafe.OK and tgt is not None:
                     obs = observation(uav[None], tgt[None], cfg.scales)
                     action = np.asarray(self.policy.act(obs), dtype=np.float64).reshape(-1)
-                    sp = decide_setpoint(action, uav, self.limits, cfg.safety)
+                    sp = decide_setpoint(action, uav, self.limits, self.safety)
                 elif fs.commanding:
-                    sp = Setpoint.hold(uav[HEADING])
+                    sp = Setpoint.hold(self._nose())
                 else:
                     sp = None
                 if sp is not None and fs.commanding:
@@ -776,34 +845,49 @@ class FlightController:
     # --- ending -------------------------------------------------------------------------
 
     def stop_vehicle(self, reason: str) -> None:
-        """Zero velocity, then LOITER/HOLD (or LAND): the vehicle is left hovering, not
-        braking on GUID_TIMEOUT in GUIDED or failing over from OFFBOARD."""
+        """Zero velocity, then the exit plan's mode (BRAKE on ArduPilot, HOLD on PX4 by
+        default; ``--exit-mode``): the vehicle is left holding position and height, not
+        sinking in LOITER with the stick at minimum, nor failing over from OFFBOARD."""
         if self.mode != self.modes.offboard:
             return  # the pilot (or a failsafe) has it: send nothing
         if self.clock.now() - self.heartbeat_t > self.cfg.failsafe.heartbeat_timeout_s:
             self.event("exit", f"{reason}: vehicle not heard, not commanding it", "WARN")
             return
-        heading = self.estimate.heading_rad if self.estimate is not None else 0.0
-        self.stream = Setpoint.hold(heading)
+        self.stream = Setpoint.hold(self._nose())
         self.stream_enabled = True
         self._send_setpoint(self.stream)
-        t_end = self.clock.now() + 0.2
-        self._pump_until(lambda: self.clock.now() >= t_end, None, "", False, False)
+        self.pump_for(0.2)
         self.stream_enabled = False
-        target = self.modes.land if self.cfg.land_on_exit else self.modes.hold
-        name = self.modes.name(target)
-        self.expected_mode = target
+        plan = self.exit_plan or self.autopilot.exit_mode(self.cfg.exit_mode)
         try:
-            self.link.set_mode(target)
-            self.event("exit", f"{reason}: zero velocity, then {name}")
-            # As MAVSDK does: the heartbeat must show the mode (1 Hz, so within ~1 s).
-            self._pump_until(
-                lambda: self.mode == target, 3.0, f"for the heartbeat to show {name}", False, False
-            )
+            self._enter_exit_mode(reason, plan)
+        except CommandRefused as exc:
+            fallback = getattr(self.autopilot, "fallback_exit", None)
+            if fallback is None or plan.mode is None:
+                self.event("exit", f"{reason}: zero velocity; {plan.name} failed: {exc}", "ERROR")
+                return
+            self.event("exit", f"{plan.name} refused ({exc})", "WARN")
+            self._enter_exit_mode(reason, fallback())
         except FlightError as exc:
             self.event("exit", str(exc), "WARN")
         except LinkError as exc:
-            self.event("exit", f"{reason}: zero velocity; {name} failed: {exc}", "ERROR")
+            self.event("exit", f"{reason}: zero velocity; {plan.name} failed: {exc}", "ERROR")
+
+    def _enter_exit_mode(self, reason: str, plan: ExitPlan) -> None:
+        note = f" ({plan.note})" if plan.note else ""
+        if plan.mode is None:
+            self.ended_in = plan.name
+            self.event("exit", f"{reason}: zero velocity, left in {plan.name}{note}")
+            return
+        target, name = plan.mode, plan.name
+        self.expected_mode = target
+        self.autopilot.set_mode(self, target)
+        self.ended_in = name
+        self.event("exit", f"{reason}: zero velocity, then {name}{note}")
+        # As MAVSDK does: the heartbeat must show the mode (1 Hz, so within ~1 s).
+        self._pump_until(
+            lambda: self.mode == target, 3.0, f"for the heartbeat to show {name}", False, False
+        )
 
     def run(self) -> FlightResult:
         """Prepare, take off (or wait for the pilot), track, stop well; never raises for
@@ -838,6 +922,14 @@ class FlightController:
                 self.stop_vehicle(reason)
             except (FlightError, LinkError, OSError) as exc:  # e.g. the heartbeat lost meanwhile
                 self.event("exit", f"could not stop the vehicle: {exc}", "ERROR")
+        try:
+            self.autopilot.restore(self)
+        except (LinkError, OSError) as exc:
+            self.event("params", f"could not restore parameters: {exc}", "ERROR")
+        now = self.clock.now()
+        telemetry: dict[str, Any] = dict(self.rates.summary(now))
+        if self.tracked_s > 0:
+            telemetry["tracking_gpi_hz"] = round(self.tracking_gpi / self.tracked_s, 3)
         self.event("end", reason, "INFO" if code == EXIT_OK else "WARN")
         return FlightResult(
             exit_code=code,
@@ -864,4 +956,7 @@ class FlightController:
             decision_latency_ms=self.result_latency,
             decision_due_latency_ms=self.result_decision_due,
             decision_sends=self.result_decision_sends,
+            telemetry=telemetry,
+            exit_mode=self.ended_in,
+            vehicle_speed_cap_m_s=self.autopilot.speed_cap_m_s,
         )

@@ -51,6 +51,9 @@ def flight_dict(result: FlightResult, capture_radius_m: float = 100.0) -> dict[s
             "missed_stream_slots": c.missed_stream_slots,
             "max_setpoint_gap_s": round(c.max_setpoint_gap_s, 3),
             "failsafe_entries": c.failsafe_entries,
+            "exit_mode": result.exit_mode,
+            "vehicle_speed_cap_m_s": result.vehicle_speed_cap_m_s,
+            "telemetry": result.telemetry,
             "decision_compute_ms": {
                 "p50": percentile(result.decision_latency_ms, 50),
                 "p99": percentile(result.decision_latency_ms, 99),

@@ -24,6 +24,10 @@ class SimChildConfig:
     speedup: float = 20.0
     autopilot: str = "ardupilot"
     extra_args: list[str] = field(default_factory=list)
+    vehicle_model: str = "firmware"
+    """``firmware`` (ArduCopter/PX4 velocity tracking and limits) or ``ideal`` (Eq. 1)."""
+    rc_throttle: int | None = 1000
+    """The simulated RC throttle, us (SITL's default 1000: the stick at minimum)."""
 
 
 PR_SET_PDEATHSIG = 1
@@ -58,6 +62,9 @@ class SimChild:
             cmd += ["--seed", str(config.seed)]
         if config.autopilot != "ardupilot":
             cmd += ["--autopilot", config.autopilot]
+        cmd += ["--vehicle-model", config.vehicle_model]
+        if config.rc_throttle is not None:
+            cmd += ["--rc-throttle", str(config.rc_throttle)]
         cmd += config.extra_args
         self.cmd = cmd
         self._log = tempfile.TemporaryFile(mode="w+t")  # noqa: SIM115 (lives with the child)

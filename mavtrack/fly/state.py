@@ -9,8 +9,15 @@ vehicle's HOME_POSITION (requested with MAV_CMD_REQUEST_MESSAGE 242). Moving the
 the arena origin, so there the default reproduces the env exactly.
 
 Positions come from the vehicle's GLOBAL_POSITION_INT (lat/lon, so the frame never
-depends on the EKF origin of LOCAL_POSITION_NED), the heading from ATTITUDE.yaw (or the
-GLOBAL_POSITION_INT heading when no ATTITUDE came), the speed from its ground velocity.
+depends on the EKF origin of LOCAL_POSITION_NED), the speed from its ground velocity.
+
+**The heading is the direction of travel.** The env's psi (Eq. 1, Eq. 4) is the
+direction of the velocity. A copter's nose (ATTITUDE.yaw) lags it: ArduCopter slews yaw
+separately from the velocity it flies (ATC_SLEW_YAW, ATC_RATE_Y_MAX;
+``AC_AttitudeControl``), PX4 at MPC_YAWRAUTO_MAX. So above ``course_speed_m_s`` (1 m/s)
+the heading is the course over ground, atan2(vy, vx) of GLOBAL_POSITION_INT; below it,
+where a course is noise, the nose (ATTITUDE.yaw, or the GLOBAL_POSITION_INT heading when
+no ATTITUDE came). Holds keep the nose (:attr:`VehicleEstimate.nose_rad`).
 """
 
 from __future__ import annotations
@@ -62,8 +69,9 @@ class Fix:
 class VehicleEstimate:
     """Latest vehicle fix and attitude; the Eq. 1 state projected to a given time."""
 
-    def __init__(self, frame: ArenaFrame) -> None:
+    def __init__(self, frame: ArenaFrame, course_speed_m_s: float = 1.0) -> None:
         self.frame = frame
+        self.course_speed_m_s = course_speed_m_s
         self.fix: Fix | None = None
         self.yaw_rad: float | None = None
         self.yaw_t_s = -math.inf
@@ -82,6 +90,15 @@ class VehicleEstimate:
 
     @property
     def heading_rad(self) -> float:
+        """Eq. 4's heading: the course over ground when moving, else the nose."""
+        fix = self.fix
+        if fix is not None and math.hypot(fix.vn, fix.ve) >= max(self.course_speed_m_s, 1e-6):
+            return math.atan2(fix.ve, fix.vn)
+        return self.nose_rad
+
+    @property
+    def nose_rad(self) -> float:
+        """Where the vehicle points: ATTITUDE.yaw (fresh), else the GPI heading."""
         fix = self.fix
         if self.yaw_rad is not None and (fix is None or self.yaw_t_s >= fix.t_s - 1.0):
             return self.yaw_rad
