@@ -23,7 +23,10 @@ KINEMATIC = {"GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE", "VFR_HUD"}
 
 
 def lockstep(autopilot: str = "ardupilot", **faults) -> SimConfig:
-    return SimConfig(task="task1", lockstep=True, autopilot=autopilot, **faults)
+    # The ideal (Eq. 1) vehicle: these tests check exact kinematics after each fault.
+    return SimConfig(
+        task="task1", lockstep=True, autopilot=autopilot, vehicle_model="ideal", **faults
+    )
 
 
 def by_source(msgs, sysid: int) -> list[str]:

@@ -21,7 +21,8 @@ from sim.tasks import get_task
 
 pytestmark = pytest.mark.timeout(60)
 
-LOCKSTEP = SimConfig(task="task1", lockstep=True)
+LOCKSTEP = SimConfig(task="task1", lockstep=True, vehicle_model="ideal")
+"""The ideal (Eq. 1) vehicle: these tests compare with the env one for one."""
 TICKS_PER_S = 50
 
 
@@ -308,25 +309,25 @@ def test_setpoints_outside_guided_nan_and_unknown_frames_are_not_flown():
         assert c.set_mode(CopterMode.GUIDED).accepted
         c.send_velocity(5.0, 0.0, yaw_rad=0.0)
         c.step(TICKS_PER_S)
-        c.send_velocity(float("nan"), 0.0, yaw_rad=0.0)
-        c.send_velocity(1.0, 0.0, yaw_rad=float("inf"))
+        c.send_velocity(float("nan"), 0.0, yaw_rad=0.0)  # ArduCopter stops (mode_guided.init)
+        c.send_velocity(1.0, 0.0, yaw_rad=float("inf"))  # dropped
         c.step(TICKS_PER_S)
-        assert lpos(c).vx == pytest.approx(4.0, abs=1e-3)  # still flying the last good one
+        assert lpos(c).vx == pytest.approx(0.0, abs=1e-3)  # 2 m/s - 2 m/s^2 x 1 s
         assert srv.events.counts["setpoint_nonfinite"] == 2
-        c.send_velocity(1e9, 0.0, yaw_rad=0.0)  # out of range: clipped to 20 m/s
+        c.send_velocity(100.0, 0.0, yaw_rad=0.0)  # out of range: clipped to 20 m/s
         c.step(TICKS_PER_S)
         assert srv.events.counts["setpoint_clipped"] == 1
-        assert lpos(c).vx == pytest.approx(6.0, abs=1e-3)
-        # a position target is not supported: counted, ignored
+        assert lpos(c).vx == pytest.approx(2.0, abs=1e-3)
+        # an acceleration target is not simulated: counted, ignored
         c.mav.set_position_target_local_ned_send(
-            0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0x0DF8, 10, 10, -50, 0, 0, 0, 0, 0, 0, 0, 0
+            0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0x0C3F, 0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 0
         )
         # an unknown frame brakes, as in ArduPilot
         c.mav.set_position_target_local_ned_send(
             0, 1, 1, mavlink.MAV_FRAME_GLOBAL, 0x09C7, 0, 0, 0, 5, 0, 0, 0, 0, 0, 0, 0
         )
         c.step(TICKS_PER_S)
-        assert lpos(c).vx == pytest.approx(4.0, abs=1e-3)  # 6 m/s - 2 m/s^2 x 1 s
+        assert lpos(c).vx == pytest.approx(0.0, abs=1e-3)  # 2 m/s - 2 m/s^2 x 1 s
         assert srv.events.counts["setpoint_unsupported_mask"] == 1
         assert srv.events.counts["setpoint_unknown_frame"] == 1
 

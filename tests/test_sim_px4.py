@@ -17,7 +17,8 @@ from sim.mavlink.testing import sim_and_client
 
 pytestmark = pytest.mark.timeout(60)
 
-PX4 = SimConfig(task="task1", lockstep=True, autopilot="px4")
+PX4 = SimConfig(task="task1", lockstep=True, autopilot="px4", vehicle_model="ideal")
+"""The ideal (Eq. 1) vehicle: these tests check exact kinematics."""
 TICKS_PER_S = 50
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
 REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
@@ -195,12 +196,17 @@ def test_takeoff_is_auto_takeoff_then_hold_at_an_amsl_altitude():
         t, mode, reason = server.vehicle.mode_changes[-1]
         assert (mode, reason) == (Px4Mode.HOLD, "takeoff done")
         assert t == pytest.approx(30.0 / 1.5 + 1.0, abs=0.05)  # 1 s before arming
-        # Altitude is AMSL: a relative 50 is below home, so MIS_TAKEOFF_ALT applies (and
-        # it never descends); NaN is MIS_TAKEOFF_ALT too.
-        assert c.param_set("MIS_TAKEOFF_ALT", 40.0) == 40.0
+        # Altitude is AMSL: a relative 50 is below home, and it never descends
+        # ("Already higher than takeoff altitude"); NaN is the present altitude +
+        # MIS_TAKEOFF_ALT (navigator/takeoff.cpp set_takeoff_position).
+        assert c.param_set("MIS_TAKEOFF_ALT", 6.0) == 6.0
         assert takeoff_amsl(c, 50.0) == ACCEPTED
-        c.step(10 * TICKS_PER_S)
-        assert server.vehicle.alt_m == pytest.approx(40.0)
+        c.step(2 * TICKS_PER_S)
+        assert server.vehicle.alt_m == pytest.approx(30.0)
+        assert server.vehicle.mode == Px4Mode.HOLD
+        assert takeoff_amsl(c, float("nan")) == ACCEPTED
+        c.step(5 * TICKS_PER_S)
+        assert server.vehicle.alt_m == pytest.approx(36.0)
         assert server.vehicle.mode == Px4Mode.HOLD
 
 

@@ -17,8 +17,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "sim",
         help="run a MAVLink vehicle + moving target that GCS tools accept as a live copter",
         description=(
-            "Simulate a copter (sysid 1) that answers as ArduPilot Copter or as PX4, flying the "
-            "env's Eq. 1 dynamics at fixed altitude, and the task's moving target (sysid 2, "
+            "Simulate a copter (sysid 1) that answers as ArduPilot Copter or as PX4, flying as "
+            "that autopilot's controllers do (--vehicle-model firmware) or the env's Eq. 1 "
+            "dynamics (--vehicle-model ideal), and the task's moving target (sysid 2, "
             "GLOBAL_POSITION_INT and FOLLOW_TARGET). Like SITL it pushes MAVLink 2 to --udp; "
             "faults can be injected at set simulated times. See docs/sim.md."
         ),
@@ -59,6 +60,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="ardupilot",
         help="which autopilot the vehicle answers as: modes, heartbeat, rules, parameters "
         "(default %(default)s)",
+    )
+    vehicle.add_argument(
+        "--vehicle-model",
+        choices=("firmware", "ideal"),
+        default="firmware",
+        help="firmware: velocity shaped by the autopilot's acceleration/jerk limits, yaw "
+        "slewed separately, PX4's MPC_XY_VEL_MAX cap, ArduCopter LOITER follows the RC "
+        "throttle; ideal: the env's Eq. 1 exactly, LOITER/HOLD hover (default %(default)s)",
+    )
+    vehicle.add_argument(
+        "--rc-throttle",
+        type=float,
+        default=1000.0,
+        metavar="PWM",
+        help="RC throttle input in us, as SITL's RC input (default %(default)g, the stick at "
+        "minimum: ArduCopter LOITER then descends at PILOT_SPEED_DN); 1500 holds height "
+        "(firmware model)",
     )
     vehicle.add_argument(
         "--sysid",
@@ -232,6 +250,8 @@ def build_config(args: argparse.Namespace):
         raise CLIError("--target-rate must be in [0, 50] Hz")
     if not 1.0 <= args.physics_hz <= 1000.0:
         raise CLIError("--physics-hz must be in [1, 1000]")
+    if not (math.isfinite(args.rc_throttle) and 800.0 <= args.rc_throttle <= 2200.0):
+        raise CLIError(f"--rc-throttle must be a PWM in [800, 2200] us, got {args.rc_throttle:g}")
     if args.duration is not None and not args.duration > 0:
         raise CLIError("--duration must be positive")
     if not 1 <= args.sysid <= MAX_SYSID or args.sysid == TARGET_SYSID:
@@ -292,6 +312,8 @@ def build_config(args: argparse.Namespace):
         refuse_arm=args.refuse_arm,
         mode_change_after=mode_change,
         params=params,
+        vehicle_model=args.vehicle_model,
+        rc_throttle_us=args.rc_throttle,
     )
 
 

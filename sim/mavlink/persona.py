@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from enum import Enum, IntEnum
 from typing import TYPE_CHECKING
 
+from sim.mavlink import firmware_model as fm
 from sim.mavlink.protocol.dialect import mavlink
 from sim.mavlink.protocol.modes import (
     ARDUPILOT_MODES,
@@ -58,7 +59,11 @@ class Behaviour(Enum):
     PILOT = "pilot"
     """A pilot's mode (STABILIZE, POSCTL, ...). No sticks are simulated: it hovers."""
     HOLD = "hold"
-    """LOITER / HOLD: brake to a stop and hover."""
+    """LOITER / HOLD: brake to a stop and hover (firmware model: ArduCopter LOITER also
+    climbs or sinks with the RC throttle stick)."""
+    BRAKE = "brake"
+    """ArduCopter BRAKE (``mode_brake.cpp``): stop and hold position and height, no
+    pilot input."""
     OFFBOARD = "offboard"
     """GUIDED / OFFBOARD: velocity setpoints are flown."""
     TAKEOFF = "takeoff"
@@ -106,6 +111,13 @@ class Persona(ABC):
     params: tuple[ParamBinding, ...]
     vehicle_defaults: Mapping[str, float]
     """:class:`VehicleParams` fields that differ from its defaults."""
+    yaw_follows_velocity: bool
+    """A setpoint without yaw or yaw rate turns the nose to the velocity (ArduPilot's
+    auto-yaw default, WP_YAW_BEHAVIOR 2) or leaves it (PX4 holds the yaw)."""
+    request_data_stream: bool
+    """REQUEST_DATA_STREAM sets the stream rates (ArduPilot) or is ignored (PX4)."""
+    unsigned_accepted: frozenset[int]
+    """Message ids taken unsigned on a signed link."""
 
     @property
     def name(self) -> str:
@@ -125,6 +137,22 @@ class Persona(ABC):
 
     def binding(self, name: str) -> ParamBinding | None:
         return next((b for b in self.params if b.name == name), None)
+
+    # --- the firmware model -------------------------------------------------------------
+
+    @abstractmethod
+    def track_velocity(
+        self, vehicle: Vehicle, vel_sp: tuple[float, float], dt: float
+    ) -> tuple[float, float]:
+        """The horizontal acceleration (north, east) this tick toward ``vel_sp``."""
+
+    @abstractmethod
+    def yaw_limits(self, vehicle: Vehicle) -> tuple[float, float]:
+        """(yaw rate limit rad/s, P gain or 0 for a pure slew) in the present mode."""
+
+    def pilot_climb_rate(self, vehicle: Vehicle) -> float:
+        """Climb rate the pilot's sticks ask for in the present mode (0: no stick)."""
+        return 0.0
 
     # --- rules --------------------------------------------------------------------------
 
@@ -173,6 +201,7 @@ class ArduPilotPersona(Persona):
         CopterMode.LOITER: Behaviour.HOLD,
         CopterMode.RTL: Behaviour.RTL,
         CopterMode.LAND: Behaviour.LAND,
+        CopterMode.BRAKE: Behaviour.BRAKE,
     }
     boot_mode = CopterMode.STABILIZE
     refusal = Result.FAILED
@@ -196,8 +225,59 @@ class ArduPilotPersona(Persona):
         ParamBinding(
             "RTL_SPEED", "rtl_speed_m_s", 0.01, 50.0, 2000.0, "cm/s", "RTL horizontal speed"
         ),
+        ParamBinding(
+            "WPNAV_ACCEL", "accel_m_s2", 0.01, 50.0, 500.0, "cm/s/s",
+            "GUIDED horizontal acceleration limit (firmware model)",
+        ),
+        ParamBinding(
+            "WPNAV_SPEED", "wpnav_speed_m_s", 0.01, 20.0, 2000.0, "cm/s",
+            "speed to a GUIDED position target (firmware model)",
+        ),
+        ParamBinding(
+            "PSC_JERK_XY", "jerk_m_s3", 1.0, 1.0, 20.0, "m/s/s/s",
+            "horizontal jerk limit (firmware model)",
+        ),
+        ParamBinding(
+            "ATC_SLEW_YAW", "yaw_slew_rad_s", math.pi / 18000.0, 500.0, 18000.0, "cdeg/s",
+            "yaw slew rate limit (firmware model)",
+        ),
+        ParamBinding(
+            "ATC_RATE_Y_MAX", "yaw_rate_max_rad_s", math.pi / 180.0, 0.0, 1080.0, "deg/s",
+            "yaw rate limit, 0 = none (firmware model)",
+        ),
+        ParamBinding(
+            "PILOT_SPEED_UP", "pilot_speed_up_m_s", 0.01, 50.0, 500.0, "cm/s",
+            "LOITER climb rate at full stick (firmware model)",
+        ),
+        ParamBinding(
+            "PILOT_SPEED_DN", "pilot_speed_dn_m_s", 0.01, 0.0, 500.0, "cm/s",
+            "LOITER descent rate at zero stick, 0 = PILOT_SPEED_UP (firmware model)",
+        ),
+        ParamBinding(
+            "THR_DZ", "thr_dz", 1.0, 0.0, 300.0, "",
+            "throttle deadzone around mid stick (firmware model)", integer=True,
+        ),
+        ParamBinding(
+            "DISARM_DELAY", "disarm_delay_s", 1.0, 0.0, 127.0, "s",
+            "disarm this long after landing with the stick low (firmware model)",
+            integer=True,
+        ),
     )  # fmt: skip
     vehicle_defaults: Mapping[str, float] = {}
+    yaw_follows_velocity = True
+    request_data_stream = True
+    unsigned_accepted = frozenset(
+        {mavlink.MAVLINK_MSG_ID_RADIO_STATUS, mavlink.MAVLINK_MSG_ID_RADIO}
+    )
+    """``GCS_Signing.cpp`` ``accept_unsigned_callback``'s accept list. Its other
+    exception, channel 0 (USB; SITL's SERIAL0 TCP port), is not simulated: every link of
+    ``mavtrack sim`` is a telemetry channel."""
+    BRAKE_DECEL_M_S2 = 7.5
+    """BRAKE_MODE_DECEL_RATE, 750 cm/s/s (``ArduCopter/defines.h``)."""
+    LOITER_BRAKE_M_S2 = 2.5
+    """LOIT_BRK_ACCEL default, 250 cm/s/s (``AC_Loiter.cpp``)."""
+    LOITER_BRAKE_JERK_M_S3 = 5.0
+    """LOIT_BRK_JERK default, 500 cm/s/s/s."""
 
     def __init__(self) -> None:
         assert set(self.behaviours) == set(SUPPORTED_MODES)
@@ -228,8 +308,54 @@ class ArduPilotPersona(Persona):
         vehicle.start_climb(param7)
         return Result.ACCEPTED
 
+    def track_velocity(
+        self, vehicle: Vehicle, vel_sp: tuple[float, float], dt: float
+    ) -> tuple[float, float]:
+        """``AC_PosControl::input_vel_accel_NE_cm`` -> ``shape_vel_accel_xy``: WPNAV_ACCEL
+        and PSC_JERK_XY in GUIDED and RTL (no speed cap: ``ModeGuided::set_velaccel``
+        passes the velocity on as given; ``sane_vel_or_acc_vector`` only refuses NaN and
+        > 1000 m/s); LOIT_BRK_ACCEL / LOIT_BRK_JERK in LOITER; BRAKE_MODE_DECEL_RATE in
+        BRAKE (``mode_brake.cpp``)."""
+        p, b = vehicle.params, vehicle.behaviour
+        accel, jerk = p.accel_m_s2, p.jerk_m_s3
+        if b is Behaviour.BRAKE:
+            accel = self.BRAKE_DECEL_M_S2
+        elif b is Behaviour.HOLD:
+            accel, jerk = self.LOITER_BRAKE_M_S2, self.LOITER_BRAKE_JERK_M_S3
+        vel = (vehicle.vel_ne[0], vehicle.vel_ne[1])
+        return fm.shape_vel_accel_xy(vel_sp, vel, tuple(vehicle.acc_ne), accel, jerk, dt)
+
+    def yaw_limits(self, vehicle: Vehicle) -> tuple[float, float]:
+        """``AC_AttitudeControl::get_slew_yaw_max_degs``: ATC_SLEW_YAW, or ATC_RATE_Y_MAX
+        when that is set and lower; the auto-yaw target is slewed at that rate."""
+        p = vehicle.params
+        rate = p.yaw_slew_rad_s
+        if p.yaw_rate_max_rad_s > 0.0:
+            rate = min(rate, p.yaw_rate_max_rad_s)
+        return rate, 0.0
+
+    def pilot_climb_rate(self, vehicle: Vehicle) -> float:
+        """LOITER: ``ModeLoiter::run`` takes the climb rate from the throttle stick
+        (``get_pilot_desired_climb_rate``); SITL's stick rests at 1000 µs, so it sinks at
+        PILOT_SPEED_DN. No radio failsafe is simulated (it would zero the rate)."""
+        if vehicle.behaviour is not Behaviour.HOLD:
+            return 0.0
+        p = vehicle.params
+        control_in = fm.rc_control_in(p.rc_throttle_us)
+        return fm.pilot_climb_rate(control_in, p.pilot_speed_up_m_s, p.pilot_speed_dn_m_s, p.thr_dz)
+
     def on_tick(self, vehicle: Vehicle) -> None:
-        """Nothing: GUID_TIMEOUT brakes inside GUIDED (the vehicle model does it)."""
+        """GUID_TIMEOUT brakes inside GUIDED (the vehicle model does it). Firmware model:
+        landed by the stick in LOITER, the motors disarm after DISARM_DELAY
+        (``motors.cpp`` ``auto_disarm_check``: landed with the throttle low)."""
+        if (
+            vehicle.firmware
+            and vehicle.armed
+            and vehicle.landed_at_s is not None
+            and vehicle.time_s - vehicle.landed_at_s >= vehicle.params.disarm_delay_s - 1e-9
+        ):
+            vehicle.armed = False
+            vehicle.landed_at_s = None
 
     def heartbeat_fields(self, vehicle: Vehicle) -> tuple[int, int, int, int, int]:
         status = mavlink.MAV_STATE_ACTIVE if vehicle.flying else mavlink.MAV_STATE_STANDBY
@@ -325,6 +451,39 @@ class Px4Persona(Persona):
         ParamBinding(
             "MPC_XY_CRUISE", "rtl_speed_m_s", 1.0, 0.5, 20.0, "m/s", "RTL horizontal speed"
         ),
+        ParamBinding(
+            "MPC_XY_VEL_MAX", "xy_vel_max_m_s", 1.0, 0.0, 20.0, "m/s",
+            "OFFBOARD horizontal speed cap (firmware model)",
+        ),
+        ParamBinding(
+            "MPC_ACC_HOR", "accel_m_s2", 1.0, 2.0, 15.0, "m/s/s",
+            "horizontal acceleration in HOLD and RTL (firmware model)",
+        ),
+        ParamBinding(
+            "MPC_JERK_AUTO", "jerk_m_s3", 1.0, 1.0, 80.0, "m/s/s/s",
+            "jerk limit in HOLD and RTL (firmware model)",
+        ),
+        ParamBinding(
+            "MPC_TILTMAX_AIR", "tilt_max_rad", math.pi / 180.0, 20.0, 89.0, "deg",
+            "tilt limit: OFFBOARD acceleration <= g tan(tilt) (firmware model)",
+        ),
+        ParamBinding(
+            "MPC_XY_VEL_P_ACC", "vel_p", 1.0, 1.2, 5.0, "1/s",
+            "horizontal velocity P gain (firmware model)",
+        ),
+        ParamBinding(
+            "MPC_XY_VEL_D_ACC", "vel_d", 1.0, 0.1, 2.0, "",
+            "horizontal velocity D gain (firmware model)",
+        ),
+        ParamBinding(
+            "MPC_YAWRAUTO_MAX", "yaw_slew_rad_s", math.pi / 180.0, 5.0, 360.0, "deg/s",
+            "yaw rate limit in HOLD and RTL (firmware model)",
+        ),
+        ParamBinding(
+            "MC_YAWRATE_MAX", "yaw_rate_max_rad_s", math.pi / 180.0, 0.0, 1800.0, "deg/s",
+            "yaw rate limit in OFFBOARD (firmware model)",
+        ),
+        ParamBinding("MC_YAW_P", "yaw_p", 1.0, 0.0, 5.0, "1/s", "yaw P gain (firmware model)"),
     )  # fmt: skip
     vehicle_defaults: Mapping[str, float] = {
         "guid_timeout_s": math.inf,  # no GUID_TIMEOUT brake: offboard loss changes the mode
@@ -335,7 +494,20 @@ class Px4Persona(Persona):
         "offboard_loss_s": 1.0,
         "offboard_loss_action": SIM_OFFBOARD_LOSS_ACTION,
         "takeoff_alt_m": 2.5,
+        "accel_m_s2": 3.0,  # MPC_ACC_HOR
+        "jerk_m_s3": 4.0,  # MPC_JERK_AUTO
+        "yaw_slew_rad_s": math.radians(45.0),  # MPC_YAWRAUTO_MAX
+        "yaw_rate_max_rad_s": math.radians(200.0),  # MC_YAWRATE_MAX
+        "yaw_p": 2.8,  # MC_YAW_P
+        "xy_vel_max_m_s": 12.0,  # MPC_XY_VEL_MAX
+        "tilt_max_rad": math.radians(45.0),  # MPC_TILTMAX_AIR
+        "vel_p": 1.8,  # MPC_XY_VEL_P_ACC
+        "vel_d": 0.2,  # MPC_XY_VEL_D_ACC
     }
+    yaw_follows_velocity = False
+    request_data_stream = False
+    """PX4's ``MavlinkReceiver::handle_message`` has no REQUEST_DATA_STREAM case."""
+    unsigned_accepted = frozenset()
 
     @staticmethod
     def offboard_signal(vehicle: Vehicle) -> bool:
@@ -390,19 +562,47 @@ class Px4Persona(Persona):
         return self.mode_from_do_set_mode(float(base_mode), float(main), float(sub))
 
     def takeoff(self, vehicle: Vehicle, param7: float, home_alt_m: float) -> Result:
-        """AUTO.TAKEOFF to ``param7`` metres **AMSL**, at least MIS_TAKEOFF_ALT above home
-        (NaN: MIS_TAKEOFF_ALT), never below the present altitude (``navigator/takeoff.cpp``).
+        """AUTO.TAKEOFF (``navigator/takeoff.cpp`` ``Takeoff::set_takeoff_position``): a
+        finite ``param7`` is the altitude **AMSL** as given; NaN is the present altitude
+        + MIS_TAKEOFF_ALT; never below the present altitude ("Already higher than
+        takeoff altitude").
 
         The climb starts when armed (also if armed later); at the altitude it switches to
         HOLD.
         """
-        minimum = vehicle.params.takeoff_alt_m
-        alt = param7 - home_alt_m if math.isfinite(param7) else minimum
-        vehicle.takeoff_alt_m = max(alt, minimum, vehicle.alt_m)
+        if math.isfinite(param7):
+            alt = param7 - home_alt_m
+        else:
+            alt = vehicle.alt_m + vehicle.params.takeoff_alt_m
+        vehicle.takeoff_alt_m = max(alt, vehicle.alt_m)
         vehicle.enter_mode(Px4Mode.AUTO_TAKEOFF, "command")
         if vehicle.flying and vehicle.takeoff_alt_m > vehicle.alt_m:
             vehicle.start_climb(vehicle.takeoff_alt_m)
         return Result.ACCEPTED
+
+    def track_velocity(
+        self, vehicle: Vehicle, vel_sp: tuple[float, float], dt: float
+    ) -> tuple[float, float]:
+        """OFFBOARD: the trajectory setpoint goes straight to ``PositionControl``
+        (``MulticopterPositionControl::Run``: no smoothing), capped at MPC_XY_VEL_MAX
+        (``setVelocityLimits``), a P-D velocity loop limited by MPC_TILTMAX_AIR. HOLD and
+        RTL are auto modes (``FlightTaskAuto``): shaped with MPC_ACC_HOR, MPC_JERK_AUTO."""
+        p = vehicle.params
+        vel = (vehicle.vel_ne[0], vehicle.vel_ne[1])
+        if vehicle.behaviour is Behaviour.OFFBOARD:
+            vel_sp = fm.limit_length(vel_sp[0], vel_sp[1], p.xy_vel_max_m_s)
+            return fm.velocity_p_step(vel_sp, vel, p.vel_p, p.vel_d, p.tilt_max_rad)
+        return fm.shape_vel_accel_xy(
+            vel_sp, vel, tuple(vehicle.acc_ne), p.accel_m_s2, p.jerk_m_s3, dt
+        )
+
+    def yaw_limits(self, vehicle: Vehicle) -> tuple[float, float]:
+        """OFFBOARD: ``mc_att_control`` turns the yaw setpoint into a rate with MC_YAW_P,
+        limited to MC_YAWRATE_MAX; auto modes slew at MPC_YAWRAUTO_MAX."""
+        p = vehicle.params
+        if vehicle.behaviour is Behaviour.OFFBOARD:
+            return p.yaw_rate_max_rad_s, p.yaw_p
+        return p.yaw_slew_rad_s, 0.0
 
     def on_tick(self, vehicle: Vehicle) -> None:
         b = vehicle.behaviour
@@ -411,8 +611,10 @@ class Px4Persona(Persona):
             vehicle.enter_mode(action, "offboard loss")
         elif b is Behaviour.TAKEOFF:
             if not vehicle.flying:
-                if vehicle.armed:
-                    vehicle.start_climb(max(vehicle.takeoff_alt_m, vehicle.params.takeoff_alt_m))
+                if vehicle.armed and vehicle.takeoff_alt_m > 0.0:
+                    vehicle.start_climb(vehicle.takeoff_alt_m)
+                elif vehicle.armed:  # armed in AUTO.TAKEOFF without a takeoff command
+                    vehicle.start_climb(vehicle.params.takeoff_alt_m)
             elif not vehicle.climbing:
                 vehicle.enter_mode(Px4Mode.HOLD, "takeoff done")
 

@@ -168,6 +168,12 @@ class SimConfig:
     """Fault: (time, mode name): a pilot switches the vehicle to that mode at that time."""
     params: dict[str, float] = field(default_factory=dict)
     """Initial parameter values by name (as PARAM_SET would set them, checked the same)."""
+    vehicle_model: str = "firmware"
+    """``"firmware"``: the autopilot's shaping, yaw slew, caps and LOITER stick
+    (:mod:`sim.mavlink.firmware_model`); ``"ideal"``: Eq. 1 exactly."""
+    rc_throttle_us: float = 1000.0
+    """RC throttle input, µs (SITL's default 1000, the minimum); ArduPilot LOITER
+    follows it in the firmware model."""
 
 
 def make_params(config: SimConfig, vp: VehicleParams, who: Persona) -> ParamTable:
@@ -325,9 +331,18 @@ class SimServer:
         self.target_mav = new_mav(TARGET_SYSID, TARGET_COMPID, self.signing)
         self.target_mav.file = self.target_writer
         self.parser = new_mav(0, 0, self.signing)
+        if config.signing_key is not None and self.persona.unsigned_accepted:
+            accepted = self.persona.unsigned_accepted
+            self.signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id in accepted
 
-        vp = VehicleParams(limits=self.task.uav_limits, **self.persona.vehicle_defaults)
-        self.vehicle = Vehicle(self.task.uav.state(), vp, self.persona)
+        if not (math.isfinite(config.rc_throttle_us) and 800.0 <= config.rc_throttle_us <= 2200.0):
+            raise ValueError(f"RC throttle must be in [800, 2200] us, got {config.rc_throttle_us}")
+        vp = VehicleParams(
+            limits=self.task.uav_limits,
+            rc_throttle_us=config.rc_throttle_us,
+            **self.persona.vehicle_defaults,
+        )
+        self.vehicle = Vehicle(self.task.uav.state(), vp, self.persona, config.vehicle_model)
         self.vehicle.arming_refused = self.faults.refuse_arm
         self.target = TargetEmulator(self.task, config.seed)
         self.params = make_params(config, vp, self.persona)
@@ -560,10 +575,20 @@ class SimServer:
         self._log_mode_changes()
 
     def _request_data_stream(self, msg: mavlink.MAVLink_message) -> None:
+        """ArduPilot ``GCS_Common.cpp`` ``handle_request_data_stream``: set the stream's
+        SR rate, then ``initialise_message_intervals_for_stream``, which overwrites the
+        interval of every message in it, SET_MESSAGE_INTERVAL's included. start_stop
+        other than 0 or 1 is ignored. PX4 has no handler for it (ignored)."""
+        if not self.persona.request_data_stream:
+            self.events.count("ignored_messages")
+            return
+        if msg.start_stop not in (0, 1):
+            return
         groups = DATA_STREAM_GROUPS.get(msg.req_stream_id, ())
         rate = float(msg.req_message_rate) if msg.start_stop else 0.0
         for group in groups:
             self.params.set(group, min(rate, 50.0))
+            self.streams.reset_group(group)
 
     # --- ticks --------------------------------------------------------------------------
 
@@ -689,7 +714,13 @@ class SimServer:
             + (f" from {local[0]}:{local[1]}" if local else "")
             + (f"; listening on {listen[0]}:{listen[1]}" if listen else "")
             + f"; {self.config.physics_hz:g} Hz physics, {self.clock.describe()}; "
-            f"signing {'on' if cfg.signing_key else 'off'}; home "
+            f"signing {'on' if cfg.signing_key else 'off'}; {cfg.vehicle_model} vehicle model"
+            + (
+                f", RC throttle {cfg.rc_throttle_us:g} us"
+                if cfg.vehicle_model == "firmware" and self.persona.name == "ardupilot"
+                else ""
+            )
+            + "; home "
             f"{cfg.home.lat_deg:.6f},{cfg.home.lon_deg:.6f},{cfg.home.alt_m:g}"
         )
 
@@ -742,6 +773,7 @@ class SimServer:
             events=events,
             vehicle={
                 "autopilot": self.persona.name,
+                "model": v.model,
                 "sysid": self.sysid,
                 "mode": v.mode_name,
                 "mode_changes": [

@@ -106,7 +106,14 @@ PX4_MODE_NAMES: dict[int, str] = {
 
 
 SUPPORTED_MODES: frozenset[CopterMode] = frozenset(
-    {CopterMode.STABILIZE, CopterMode.GUIDED, CopterMode.LOITER, CopterMode.RTL, CopterMode.LAND}
+    {
+        CopterMode.STABILIZE,
+        CopterMode.GUIDED,
+        CopterMode.LOITER,
+        CopterMode.RTL,
+        CopterMode.LAND,
+        CopterMode.BRAKE,
+    }
 )
 """ArduPilot modes the simulator flies; DO_SET_MODE to any other fails, as for an unknown
 mode."""

@@ -230,6 +230,13 @@ class TelemetryStreams:
     def set_group_rate(self, group: str, rate_hz: float) -> None:
         self.group_rates_hz[group] = min(max(float(rate_hz), 0.0), MAX_RATE_HZ)
 
+    def reset_group(self, group: str) -> None:
+        """Drop the SET_MESSAGE_INTERVAL overrides of a group's messages (ArduPilot's
+        ``initialise_message_intervals_for_stream``)."""
+        for msg_id, g in GROUP_OF.items():
+            if g == group:
+                self.override_s.pop(msg_id, None)
+
     def set_interval(self, msg_id: int, interval_us: float) -> bool:
         """SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, else microseconds."""
         if msg_id not in GROUP_OF or not math.isfinite(interval_us):
