@@ -78,6 +78,16 @@ class Fix:
     vn: float
     """North velocity, m/s (the message's cm/s)."""
     ve: float
+    rel_alt_m: float = 0.0
+
+
+@dataclass
+class Nose:
+    """An ATTITUDE of the vehicle: its yaw, the nose."""
+
+    wall: float
+    stamp_s: float
+    yaw: float
 
 
 @dataclass
@@ -120,6 +130,11 @@ class Proxy(threading.Thread):
         self.faults: list[Fault] = []
         self.refuse: dict[int, int] = {}
         """COMMAND_LONG id -> MAV_RESULT the proxy answers itself, as the vehicle."""
+        self.in_progress: set[int] = set()
+        """COMMAND_LONG ids the proxy first answers MAV_RESULT_IN_PROGRESS, then forwards."""
+        self.drop_acks: dict[int, int] = {}
+        """COMMAND_ACK command id -> how many of the vehicle's ACKs of it to drop."""
+        self.noses: list[Nose] = []
         self.sent: list[Sent] = []
         self.fixes: list[Fix] = []
         """Every vehicle GLOBAL_POSITION_INT seen (also those a fault then drops)."""
@@ -128,6 +143,9 @@ class Proxy(threading.Thread):
         self.stamped = False
         self.t0: float | None = None
         """Vehicle time of the controller's first setpoint: its tracking start."""
+        self.t_moving: float | None = None
+        """Vehicle time of its first non-zero setpoint (on PX4 hold setpoints stream from
+        the takeoff on, so this is the tracking start there)."""
         self.modes: list[tuple[float, float, int]] = []
         """(wall, vehicle_t, custom_mode) of each vehicle mode change seen."""
         self.stop_flag = threading.Event()
@@ -170,8 +188,16 @@ class Proxy(threading.Thread):
                 self.stamp_wall = now
                 self.stamped = True
             if sysid == 1 and compid == 1 and msgid == GPI:
-                ms, lat, lon, _, _, vx, vy = struct.unpack_from("<Iiiiihh", padded(payload, 28))
-                self.fixes.append(Fix(now, ms * 1e-3, lat, lon, vx * 0.01, vy * 0.01))
+                ms, lat, lon, _, rel, vx, vy = struct.unpack_from("<Iiiiihh", padded(payload, 28))
+                self.fixes.append(Fix(now, ms * 1e-3, lat, lon, vx * 0.01, vy * 0.01, rel * 1e-3))
+            if sysid == 1 and compid == 1 and msgid == ATTITUDE:
+                ms, _, _, yaw = struct.unpack_from("<Ifff", padded(payload, 16))
+                self.noses.append(Nose(now, ms * 1e-3, yaw))
+            if sysid == 1 and msgid == COMMAND_ACK:
+                command = struct.unpack_from("<H", padded(payload, 3))[0]
+                if self.drop_acks.get(command, 0) > 0:
+                    self.drop_acks[command] -= 1
+                    return
             if sysid == 2:
                 kind = "target"
             elif sysid == 1 and msgid == HEARTBEAT:
@@ -207,6 +233,8 @@ class Proxy(threading.Thread):
                 vn, ve = struct.unpack_from("<ff", p, 16)
                 if self.t0 is None:
                     self.t0 = self.vehicle_t()
+                if self.t_moving is None and (vn != 0.0 or ve != 0.0):
+                    self.t_moving = self.vehicle_t()
                 self.sent.append(Sent(now, self.vehicle_t(), "setpoint", vn, ve, stamp))
             elif msgid == COMMAND_LONG:
                 p = padded(payload, 33)
@@ -220,8 +248,28 @@ class Proxy(threading.Thread):
                     )
                     self.ctl_side.sendto(ack.pack(self.vehicle_mav), self.controller)
                     return
+                if command in self.in_progress:
+                    self.in_progress.discard(command)
+                    ack = self.vehicle_mav.command_ack_encode(
+                        command, mavlink.MAV_RESULT_IN_PROGRESS, 0, 0, h[0], h[1]
+                    )
+                    self.ctl_side.sendto(ack.pack(self.vehicle_mav), self.controller)
         if self.sim_addr is not None:
             self.sim_side.sendto(data, self.sim_addr)
+
+    def inject(self, data: bytes) -> None:
+        """Send ``data`` to the vehicle from the controller's side of the link (as a GCS
+        sharing the link, e.g. MAVProxy in front of the controller, would)."""
+        if self.sim_addr is not None:
+            self.sim_side.sendto(data, self.sim_addr)
+
+    def wait_vehicle_time(self, t: float, timeout: float = 60.0) -> None:
+        """Block until the vehicle's telemetry stamps reach ``t`` seconds."""
+        deadline = time.monotonic() + timeout
+        while self.stamp_s < t:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"vehicle time did not reach {t:g} s")
+            time.sleep(0.005)
 
     def wait_tracking(self, seconds: float, timeout: float = 60.0) -> None:
         """Block until ``seconds`` of vehicle time after the tracking start."""

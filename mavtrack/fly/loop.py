@@ -254,6 +254,7 @@ class FlightController:
             }
         )
         self.tracking_gpi = 0
+        self._rates_warned = False
         self._hold_stream = False
         """While set, each stream slot re-sends a hold built at the current nose."""
         self.frame: ArenaFrame | None = None
@@ -420,17 +421,20 @@ class FlightController:
             self.next_stream_t = slot + (missed + 1) * period
 
     def _watch_rates(self, now: float) -> None:
-        """Re-assert the telemetry rates the watchdog finds fallen (:mod:`.rates`)."""
-        for msg_id, measured, first in self.rates.due(now):
+        """Re-assert the telemetry rates the watchdog finds fallen (:mod:`.rates`); the
+        first time, say so (once a flight)."""
+        low = []
+        for msg_id, measured, _first in self.rates.due(now):
             self._ask_rate(msg_id)
-            if first:
-                name = self.rates.streams[msg_id].name
-                self.event(
-                    "rates",
-                    f"{name} arrives at {measured:.1f} Hz, asked {self.cfg.telemetry_hz:g} Hz "
-                    "(another GCS's REQUEST_DATA_STREAM?): asking again whenever it falls",
-                    "WARN",
-                )
+            low.append(f"{self.rates.streams[msg_id].name} at {measured:.1f} Hz")
+        if low and not self._rates_warned:
+            self._rates_warned = True
+            self.event(
+                "rates",
+                f"{', '.join(low)}, asked {self.cfg.telemetry_hz:g} Hz (another GCS's "
+                "REQUEST_DATA_STREAM?): asking again whenever it falls",
+                "WARN",
+            )
 
     def _ask_rate(self, msg_id: int) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL without waiting (its ACK comes through the hooks)."""

@@ -65,6 +65,7 @@ def flight_dict(result: FlightResult, capture_radius_m: float = 100.0) -> dict[s
             },
             "events": [e.as_dict() for e in result.events],
             "distances": [round(d, 3) for d in result.distances],
+            "uav": [[round(v, 4) for v in u] for u in result.uav],  # [x, y, heading, speed]
         }
     )
 
