@@ -359,3 +359,35 @@ def test_the_ideal_model_flies_the_nose_along_the_course():
         m = c.latest("GLOBAL_POSITION_INT")
         assert math.atan2(m.vy, m.vx) == pytest.approx(c.latest("ATTITUDE").yaw, abs=1e-3)
         assert srv.summary().vehicle["model"] == "ideal"
+
+
+# --- the CLI --------------------------------------------------------------------------
+
+
+def test_the_cli_takes_the_vehicle_model_and_the_rc_throttle_and_says_which_it_flies(capsys):
+    """``mavtrack sim --vehicle-model firmware|ideal --rc-throttle PWM`` (the flags
+    ``mavtrack fly --sim`` passes its child); bad values exit 2 with a message."""
+    import json
+    import subprocess
+    import sys
+
+    from mavtrack.cli import main
+
+    assert main(["sim", "--rc-throttle", "3000"]) == 2
+    assert "--rc-throttle must be a PWM" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # argparse's choices
+        main(["sim", "--vehicle-model", "sitl"])
+    out = subprocess.run(
+        [sys.executable, "-m", "mavtrack", "sim", "--udp", "127.0.0.1:9", "--speedup", "max",
+         "--duration", "5", "--json", "-", "--vehicle-model", "ideal", "--rc-throttle", "1500"],
+        capture_output=True, text=True, timeout=30, check=True,
+    )  # fmt: skip
+    assert json.loads(out.stdout)["vehicle"]["model"] == "ideal"
+    assert "ideal vehicle model" in out.stderr
+    out = subprocess.run(
+        [sys.executable, "-m", "mavtrack", "sim", "--udp", "127.0.0.1:9", "--speedup", "max",
+         "--duration", "5", "--json", "-"],
+        capture_output=True, text=True, timeout=30, check=True,
+    )  # fmt: skip
+    assert json.loads(out.stdout)["vehicle"]["model"] == "firmware"
+    assert "firmware vehicle model, RC throttle 1000 us" in out.stderr

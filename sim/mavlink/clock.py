@@ -30,6 +30,11 @@ class Clock(ABC):
     def wall_wait_s(self, next_tick_s: float, simulated_s: float) -> float | None:
         """Wall seconds to wait before ``next_tick_s`` is due; None waits for input."""
 
+    def start(self) -> None:
+        """Simulated time 0 is now (the server's loop starts): a real-time clock created
+        earlier would otherwise begin behind, with a backlog of ticks to catch up."""
+        return None
+
     def describe(self) -> str:
         return self.name
 
@@ -45,6 +50,9 @@ class RealTimeClock(Clock):
         self.speedup = float(speedup)
         self._wall = wall
         self._wall0 = wall()
+
+    def start(self) -> None:
+        self._wall0 = self._wall()
 
     def sim_time(self, simulated_s: float) -> float:
         return (self._wall() - self._wall0) * self.speedup

@@ -115,6 +115,11 @@ class SlippingClock(Clock):
     def wall_wait_s(self, next_tick_s: float, simulated_s: float) -> float | None:
         return self.inner.wall_wait_s(next_tick_s + self.slipped_s, simulated_s + self.slipped_s)
 
+    def start(self) -> None:
+        self.inner.start()
+        self.slipped_s = 0.0
+        self.slips = 0
+
     def describe(self) -> str:
         return self.inner.describe()
 
@@ -725,8 +730,17 @@ class SimServer:
         )
 
     def run(self) -> SimSummary:
-        """Serve until :meth:`stop`, Ctrl-C, or ``duration_s`` of simulated time."""
+        """Serve until :meth:`stop`, Ctrl-C, or ``duration_s`` of simulated time.
+
+        Simulated time starts here (not when the server was built), and the sockets are
+        read between every two physics ticks, also while catching up: a command is
+        answered within a tick, as an autopilot's main loop reads its links every loop
+        (ArduPilot's scheduler runs ``GCS::update_receive`` each 400 Hz loop), never
+        after a batch of simulated seconds.
+        """
         self._wall_start = self.wall()
+        if self.ticks == 0:
+            self.clock.start()
         lockstep = isinstance(self.clock, LockstepClock)
         if lockstep:
             self.send_heartbeats()
@@ -749,7 +763,11 @@ class SimServer:
                         self.send_heartbeats()
                         self._next_wall_heartbeat = self.wall() + HEARTBEAT_PERIOD_S
                 else:
-                    self.run_due_ticks(max_ticks=max(1, round(1.0 / self.dt)))
+                    for _ in range(max(1, round(1.0 / self.dt))):
+                        if self._stop.is_set() or not self.run_due_ticks(max_ticks=1):
+                            break
+                        for data, sock, sender in self.link.poll(0.0):
+                            self.handle_datagram(data, sock, sender)
         except KeyboardInterrupt:
             self.stop_reason = "interrupted"
         return self.summary()
