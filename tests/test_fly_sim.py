@@ -7,7 +7,10 @@ same policy, task, seed and steps. Pursuit on ArduPilot (150 steps at 5x) and on
 ArduPilot (150 steps at 5x), all from 20 m, about 35 s each. Slow speedups, because the
 project's 2-core machine runs at load 15-20 and starves a process for 0.1-0.2 s wall at
 times: at 10x that is more than PX4's COM_OF_LOSS_T (1 s) without a setpoint. The
-README's run (400 steps at 20x) is measured in docs/fly.md."""
+README's run (400 steps at 20x) is measured in docs/fly.md. All on the firmware vehicle
+model (the default); the PX4 vehicle has MPC_XY_VEL_MAX raised to the policy's 20 m/s
+(at PX4's default 12 m/s pursuit does not capture task1 in 100 steps; fly then caps its
+commands at 12, ``test_fly_firmware.py``)."""
 
 from __future__ import annotations
 
@@ -24,7 +27,8 @@ pytestmark = pytest.mark.timeout(180)
 RUNS = {  # case: (autopilot, policy, flags)
     "ardupilot": ("ardupilot", "pursuit", ("--steps", "150", "--speedup", "5", "--alt", "20")),
     "px4": ("px4", "pursuit", ("--steps", "100", "--speedup", "3", "--alt", "20",
-                               "--sim-arg=--sysid", "--sim-arg=7")),
+                               "--sim-arg=--sysid", "--sim-arg=7",
+                               "--sim-arg=--param", "--sim-arg=MPC_XY_VEL_MAX=20")),
     "learned": ("ardupilot", "residual-pursuit",
                 ("--steps", "150", "--speedup", "5", "--alt", "20")),
 }  # fmt: skip
@@ -68,6 +72,9 @@ def episode(request) -> dict:
 def test_one_sim_episode_captures_holds_and_stops_well(episode):
     f = episode["flights"][0]
     px4 = episode["autopilot"] == "px4"
+    assert episode["vehicle_model"] == "firmware"
+    assert f["exit_mode"] == ("HOLD" if px4 else "BRAKE")
+    assert f["vehicle_speed_cap_m_s"] == (20.0 if px4 else None)
     assert f["autopilot"] == episode["autopilot"]
     if px4:
         assert "vehicle 7/1 (px4, mode HOLD)" in episode["stderr"]
