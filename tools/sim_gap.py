@@ -12,6 +12,13 @@ fraction of steps within the 100 m band after the first capture), as ``mavtrack 
 defines them (``mavtrack.metrics``). Each flight is one JSON line in ``--out`` as it
 ends, so a run that is stopped resumes where it was (``--resume``, the default when the
 file exists). Episodes go outermost: after the first pass every cell has one episode.
+
+**Host load is not the vehicle.** At 30x on a loaded machine a process starved for 50 ms
+wall is 1.5 vehicle seconds without a setpoint or a heartbeat, which trips PX4's
+COM_OF_LOSS_T (1 s), ArduPilot's GUID_TIMEOUT (3 s) or the controller's own failsafes. So
+the benchmark raises exactly those timeouts (:data:`BENCH_FLY_ARGS`, :data:`BENCH_SIM_ARGS`)
+and flies a flight that still did not complete its 400 steps once more (``--retries``).
+None of them changes how the vehicle flies a setpoint stream that keeps coming.
 """
 
 from __future__ import annotations
@@ -37,6 +44,9 @@ from sim.tasks import TEST_TASKS  # noqa: E402
 
 MODELS = ("ideal", "firmware")
 AUTOPILOTS = ("ardupilot", "px4")
+BENCH_FLY_ARGS = ("--heartbeat-timeout", "10", "--heartbeat-grace", "60",
+                  "--telemetry-timeout", "3")  # fmt: skip
+BENCH_SIM_ARGS = {"ardupilot": ("GUID_TIMEOUT=30",), "px4": ("COM_OF_LOSS_T=30",)}
 
 
 def shipped_policies() -> list[str]:
@@ -48,8 +58,10 @@ def fly(policy: str, task: str, model: str, autopilot: str, seed: int, speedup: 
     cmd = [
         sys.executable, "-m", "mavtrack", "fly", "--sim", "--policy", policy, "--task", task,
         "--seed", str(seed), "--vehicle-model", model, "--autopilot", autopilot,
-        "--speedup", f"{speedup:g}", "--json", "-q",
+        "--speedup", f"{speedup:g}", "--json", "-q", *BENCH_FLY_ARGS,
     ]  # fmt: skip
+    for param in BENCH_SIM_ARGS[autopilot]:
+        cmd += ["--sim-arg=--param", f"--sim-arg={param}"]
     t = time.monotonic()
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=600, cwd=ROOT)
     row = {"policy": policy, "task": task, "model": model, "autopilot": autopilot, "seed": seed,
@@ -91,11 +103,16 @@ def mean(values: list) -> float | None:
     return float(np.mean(v)) if v else None
 
 
+def complete(r: dict) -> bool:
+    """A flight that flew its 400 steps (the env rows always do)."""
+    return "error" not in r and (r["model"] == "env" or (r.get("steps") == 400))
+
+
 def summarize(rows: list[dict]) -> dict:
     """(policy, task, variant) -> mean return, capture step, time in D, n."""
     cells: dict[tuple, list[dict]] = defaultdict(list)
     for r in rows:
-        if "error" not in r:
+        if complete(r):
             cells[(r["policy"], r["task"], r["model"], r["autopilot"])].append(r)
     return {
         k: {
@@ -112,7 +129,7 @@ def paired_vs_pursuit(rows: list[dict]) -> dict:
     """(policy, variant) -> mean (policy - pursuit) return over every task and seed, its
     standard error and n: who loses more than pursuit where."""
     by = {(r["policy"], r["task"], r["model"], r["autopilot"], r["seed"]): r["return"]
-          for r in rows if "error" not in r and r.get("return") is not None}  # fmt: skip
+          for r in rows if complete(r) and r.get("return") is not None}  # fmt: skip
     out: dict[tuple, dict] = {}
     groups: dict[tuple, list[float]] = defaultdict(list)
     for (p, t, m, a, s), ret in by.items():
@@ -179,7 +196,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--autopilot", action="append", choices=AUTOPILOTS, help="default: both")
     ap.add_argument("--episodes", type=int, default=2, help="seeds per cell (default 2)")
     ap.add_argument("--seed", type=int, default=EVAL_SEED_START, help="first seed (10^9)")
-    ap.add_argument("--speedup", type=float, default=40.0, help="fly --sim speedup (40)")
+    ap.add_argument("--speedup", type=float, default=30.0, help="fly --sim speedup (30)")
+    ap.add_argument("--retries", type=int, default=2, help="re-flights of an incomplete one")
     ap.add_argument("--out", type=Path, help="JSON lines, one per flight (resumed if present)")
     ap.add_argument("--json", action="store_true", help="print every row and summary as JSON")
     args = ap.parse_args(argv)
@@ -199,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is not None and args.out.exists():
         for line in args.out.read_text().splitlines():
             r = json.loads(line)
-            if "error" not in r:
+            if complete(r):
                 done[(r["policy"], r["task"], r["model"], r["autopilot"], r["seed"])] = r
     rows = [done[k] for k in plan if k in done]
     todo = [k for k in plan if k not in done]
@@ -209,13 +227,17 @@ def main(argv: list[str] | None = None) -> int:
         bar = prog.add_task("flights", total=len(plan), completed=len(rows))
         for p, t, m, a, seed in todo:
             prog.update(bar, description=f"{p} {t} {m} {a} seed {seed}")
-            r = fly(p, t, m, a, seed, args.speedup)
+            for _ in range(1 + max(args.retries, 0)):
+                r = fly(p, t, m, a, seed, args.speedup)
+                if r.get("steps") == 400 and r["exit_code"] == 0:
+                    break
             rows.append(r)
             if args.out is not None:
                 with args.out.open("a") as fh:
                     fh.write(json.dumps(r) + "\n")
-            if "error" in r:
-                console.print(f"[red]{p} {t} {m} {a} {seed}: {r['error']}[/red]")
+            if not complete(r):
+                why = r.get("error") or r.get("reason")
+                console.print(f"[red]{p} {t} {m} {a} {seed}: {why}[/red]")
             prog.advance(bar)
     wall = time.monotonic() - t0
     rows += env_rows(policies, tasks, args.seed, args.episodes)
