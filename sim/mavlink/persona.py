@@ -154,6 +154,10 @@ class Persona(ABC):
         """Climb rate the pilot's sticks ask for in the present mode (0: no stick)."""
         return 0.0
 
+    @abstractmethod
+    def position_speed(self, vehicle: Vehicle, distance_m: float, dt: float) -> float:
+        """Speed toward a position target ``distance_m`` away."""
+
     # --- rules --------------------------------------------------------------------------
 
     @abstractmethod
@@ -324,6 +328,12 @@ class ArduPilotPersona(Persona):
             accel, jerk = self.LOITER_BRAKE_M_S2, self.LOITER_BRAKE_JERK_M_S3
         vel = (vehicle.vel_ne[0], vehicle.vel_ne[1])
         return fm.shape_vel_accel_xy(vel_sp, vel, tuple(vehicle.acc_ne), accel, jerk, dt)
+
+    def position_speed(self, vehicle: Vehicle, distance_m: float, dt: float) -> float:
+        """``AC_PosControl``: ``sqrt_controller`` on the position error (PSC_POSXY_P 1,
+        WPNAV_ACCEL), at most WPNAV_SPEED (``ModeGuided::pva_control_start``)."""
+        p = vehicle.params
+        return min(fm.sqrt_controller(distance_m, 1.0, p.accel_m_s2, dt), p.wpnav_speed_m_s)
 
     def yaw_limits(self, vehicle: Vehicle) -> tuple[float, float]:
         """``AC_AttitudeControl::get_slew_yaw_max_degs``: ATC_SLEW_YAW, or ATC_RATE_Y_MAX
@@ -595,6 +605,14 @@ class Px4Persona(Persona):
         return fm.shape_vel_accel_xy(
             vel_sp, vel, tuple(vehicle.acc_ne), p.accel_m_s2, p.jerk_m_s3, dt
         )
+
+    POSITION_P = 0.95
+    """MPC_XY_P default."""
+
+    def position_speed(self, vehicle: Vehicle, distance_m: float, dt: float) -> float:
+        """``PositionControl::_positionControl``: MPC_XY_P x the position error (the
+        MPC_XY_VEL_MAX cap follows in :meth:`track_velocity`)."""
+        return self.POSITION_P * distance_m
 
     def yaw_limits(self, vehicle: Vehicle) -> tuple[float, float]:
         """OFFBOARD: ``mc_att_control`` turns the yaw setpoint into a rate with MC_YAW_P,

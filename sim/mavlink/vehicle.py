@@ -420,11 +420,10 @@ class Vehicle:
         t = self._fresh_target()
         if t is None or t.stop:
             return (0.0, 0.0), None, 0.0
-        if t.position_ne is not None:  # AC_PosControl: sqrt controller on the position error
+        if t.position_ne is not None:
             en, ee = t.position_ne[0] - n, t.position_ne[1] - e
             dist = math.hypot(en, ee)
-            v = fm.sqrt_controller(dist, 1.0, p.accel_m_s2, dt)  # PSC_POSXY_P = 1
-            v = min(v, p.wpnav_speed_m_s)
+            v = self.persona.position_speed(self, dist, dt)
             vel = (en * v / dist, ee * v / dist) if dist > 0.0 else (0.0, 0.0)
         else:
             vel = (t.north_m_s, t.east_m_s)
