@@ -72,7 +72,12 @@ def shape_vel_accel_xy(
     dt: float,
 ) -> tuple[float, float]:
     """ArduPilot ``shape_vel_accel_xy``: the new acceleration (north, east) that moves
-    ``vel`` toward ``vel_in`` within ``accel_max`` (m/s^2) and ``jerk_max`` (m/s^3)."""
+    ``vel`` toward ``vel_in`` within ``accel_max`` (m/s^2) and ``jerk_max`` (m/s^3).
+
+    ``KPa = jerk_max / accel_max``, the correction from ``sqrt_controller`` on the velocity
+    error, limited to ``accel_max``, then ``shape_accel_xy`` limits its change to
+    ``jerk_max dt``. (Recent releases limit the correction along and across the velocity
+    separately, ``limit_accel_corner_xy``; this limits its length.)"""
     ex, ey = vel_in[0] - vel[0], vel_in[1] - vel[1]
     err = math.hypot(ex, ey)
     kpa = jerk_max / accel_max
