@@ -27,7 +27,7 @@ import pytest
 pytest.importorskip("MAVProxy", reason="MAVProxy is in the dev extra")
 pytestmark = pytest.mark.timeout(180)
 
-SPEEDUP = 20.0
+SPEEDUP = 10.0
 ALT = 20.0
 
 
@@ -90,10 +90,14 @@ def test_fly_through_mavproxy_tracks_an_episode_and_ends_at_height():
             sim_out, _ = sim.communicate(timeout=20)
             watch.close()
     del mp_out
+    tel = f["telemetry"]
+    print(f"\nMAVPROXY {SPEEDUP:g}x: fly {f['wall_time_s']:.1f} s wall, return "
+          f"{f['metrics']['return']:.1f}, capture {f['metrics']['capture_step']}, GPI "
+          f"{tel['tracking_gpi_hz']:.2f} Hz, re-asserts {tel['GLOBAL_POSITION_INT']['reasserts']}"
+          f", alt 60 s after {last.relative_alt / 1000.0:.2f} m")  # fmt: skip
     assert f["reason"] == "completed 400 steps" and f["steps"] == 400
     m_ = f["metrics"]
     assert m_["capture_step"] is not None and m_["within_fraction"] > 0.9
-    tel = f["telemetry"]
     assert tel["GLOBAL_POSITION_INT"]["reasserts"] >= 1  # MAVProxy did lower the rate
     assert tel["tracking_gpi_hz"] >= 9.0
     assert f["exit_mode"] == "BRAKE"

@@ -8,7 +8,10 @@ PX4 multicopter (or ``mavtrack sim``), over :mod:`mavtrack.link`. Modules:
 - :mod:`.target`: the target's fixes, projected forward AP_Follow style, lost after 3 s;
 - :mod:`.setpoints`: action checks, Eq. 5, Eq. 1 setpoint, max speed and fence;
 - :mod:`.failsafe`: the failsafes, their thresholds and reactions;
-- :mod:`.loop`: :class:`FlightController`, the loop;
+- :mod:`.flight`: :class:`FlightConfig`, :class:`FlightResult`, the status;
+- :mod:`.autopilots`: one :class:`~.autopilots.base.Autopilot` per firmware family;
+- :mod:`.rates`: the telemetry-rate watchdog;
+- :mod:`.loop`: :class:`FlightController`, the phases of a flight;
 - :mod:`.report`: status line, metrics table, JSON;
 - :mod:`.simchild`: ``--sim``, the simulator as a child process.
 
@@ -16,7 +19,8 @@ Nothing here imports the simulated vehicle, target or server (``tests/test_fly_b
 """
 
 from mavtrack.fly.failsafe import Failsafe, FailsafeConfig
-from mavtrack.fly.loop import FlightConfig, FlightController, FlightError, FlightResult
+from mavtrack.fly.flight import FlightConfig, FlightError, FlightResult
+from mavtrack.fly.loop import FlightController
 from mavtrack.fly.setpoints import SafetyLimits
 
 __all__ = [

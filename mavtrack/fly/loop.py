@@ -1,17 +1,25 @@
-"""The flight loop: observe, decide at the trained period, stream setpoints, watch failsafes.
+"""The flight loop: the phases of a flight, one thread, in vehicle time.
 
-One thread, one loop pass per input or deadline (all deadlines in vehicle time):
+:meth:`FlightController.run` is the flight: :meth:`~FlightController.prepare` (exit plan,
+telemetry rates, arena frame, a first fix, the vehicle's parameters), then
+:meth:`~FlightController.takeoff` or :meth:`~FlightController.wait_for_pilot`, then
+:meth:`~FlightController.track`, then :meth:`~FlightController.stop_vehicle` and the
+parameter restore. What differs between ArduPilot and PX4 (takeoff sequence, velocity
+mode entry, setpoint fields, parameter checks, exit modes) is the
+:class:`~mavtrack.fly.autopilots.base.Autopilot` of the vehicle's family.
+
+One loop pass per input or deadline:
 
 - every parsed message updates the state through a link hook (so nothing is lost while
   a command waits for its ACK): the vehicle clock, the vehicle's fix and attitude, its
-  mode and armed state, the target's fixes;
+  mode and armed state, the target's fixes, the received telemetry rates;
 - at each decision time t_k = t_0 + k dt the state is projected to t_k, step k's
   distance and Eq. 9 reward are taken, and (no failsafe) the policy acts on the env's
-  exact Eq. 4 observation; its action becomes a 2503 setpoint (:mod:`.setpoints`);
+  exact Eq. 4 observation; its action becomes a setpoint (:mod:`.setpoints`);
 - the current setpoint is re-sent at ``stream_hz`` (20 Hz) of vehicle time in between,
   so GUID_TIMEOUT and PX4's offboard loss never fire in normal flight; a decision's
   setpoint goes out first in its pass and takes the stream slot of t_k;
-- a 1 Hz companion HEARTBEAT;
+- a 1 Hz companion HEARTBEAT; the rate watchdog (:mod:`.rates`);
 - the failsafes of :mod:`.failsafe`, highest priority first.
 
 The episode is steps 1..T after t_0 = the moment the takeoff completed (or, without
@@ -24,12 +32,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from mavtrack.fly.autopilots import EXIT_MODES, ExitPlan, driver_for
+from mavtrack.fly.autopilots import ExitPlan, driver_for
 from mavtrack.fly.clock import VehicleClock
 from mavtrack.fly.failsafe import (
     EXIT_ERROR,
@@ -40,12 +48,12 @@ from mavtrack.fly.failsafe import (
     Counters,
     Event,
     Failsafe,
-    FailsafeConfig,
     Inputs,
     assess,
 )
-from mavtrack.fly.rates import RateWatchdog
-from mavtrack.fly.setpoints import SafetyLimits, Setpoint, decide_setpoint
+from mavtrack.fly.flight import FlightConfig, FlightError, FlightResult, Status
+from mavtrack.fly.rates import EventRate, RateWatchdog
+from mavtrack.fly.setpoints import Setpoint, decide_setpoint
 from mavtrack.fly.state import ArenaFrame, VehicleEstimate
 from mavtrack.fly.target import TargetTracker
 from mavtrack.link.companion import CommandRefused, CompanionLink, LinkError
@@ -53,9 +61,8 @@ from mavtrack.policy import Policy
 from sim.dynamics import HEADING
 from sim.mavlink.protocol.client import ClientTimeout
 from sim.mavlink.protocol.dialect import mavlink
-from sim.mavlink.protocol.geo import GeoPoint
 from sim.mavlink.protocol.modes import is_armed
-from sim.tracking import ObservationScales, RewardParams, distance, los_angle, observation
+from sim.tracking import distance, los_angle, observation
 from sim.tracking import reward_terms as eq9_terms
 
 LANDED_IN_AIR = mavlink.MAV_LANDED_STATE_IN_AIR
@@ -79,139 +86,6 @@ USED_MESSAGES = frozenset(
 )  # fmt: skip
 """What the controller reads; other single-frame UDP datagrams are not even decoded."""
 TIMESTAMPED = frozenset({"GLOBAL_POSITION_INT", "ATTITUDE", "LOCAL_POSITION_NED"})
-
-
-class FlightError(RuntimeError):
-    """The flight cannot start or go on (refused command, no home, takeoff timeout)."""
-
-
-@dataclass
-class FlightConfig:
-    """Everything the loop needs; ``mavtrack fly`` flags map one to one."""
-
-    steps: int | None = None
-    """Decision steps to fly (400 with ``--sim``); None: until stopped."""
-    takeoff: bool = False
-    altitude_m: float = 50.0
-    origin: GeoPoint | None = None
-    """Arena origin; None: the vehicle's HOME_POSITION."""
-    target_sysid: int = 2
-    speedup: float = 1.0
-    stream_hz: float = 20.0
-    telemetry_hz: float = 10.0
-    """Asked of the vehicle for GLOBAL_POSITION_INT and ATTITUDE (SET_MESSAGE_INTERVAL)."""
-    scales: ObservationScales = ObservationScales()
-    reward_params: RewardParams = RewardParams()
-    safety: SafetyLimits = field(default_factory=SafetyLimits)
-    failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
-    exit_mode: str = "auto"
-    """How the flight ends (``--exit-mode``): ``auto`` is BRAKE on ArduPilot, HOLD on
-    PX4, both holding height whatever the throttle stick (:mod:`mavtrack.fly.autopilots`)."""
-    course_speed_m_s: float = 1.0
-    """Eq. 4's heading is the course over ground above this ground speed, the nose below."""
-    takeoff_timeout_s: float | None = None
-    """Vehicle seconds for the climb; default altitude / 1 m/s + 30 s."""
-    pilot_timeout_s: float | None = None
-    """Without ``--takeoff``: vehicle seconds to wait for the pilot; None waits forever."""
-    status_period_s: float = 0.25
-    """Wall seconds between status callbacks."""
-
-    @property
-    def decision_period_s(self) -> float:
-        return self.scales.limits.dt
-
-    def __post_init__(self) -> None:
-        if self.steps is not None and self.steps < 1:
-            raise ValueError("steps must be >= 1")
-        if not 0 < self.altitude_m <= 10_000:
-            raise ValueError("altitude must be in (0, 10000] m")
-        if not 2.0 < self.stream_hz <= 100.0:
-            raise ValueError("stream rate must be in (2, 100] Hz (PX4 needs > 2 Hz)")
-        if not 0.5 <= self.telemetry_hz <= 50.0:
-            raise ValueError("telemetry rate must be in [0.5, 50] Hz")
-        if not self.speedup > 0:
-            raise ValueError("speedup must be positive")
-        if self.exit_mode not in EXIT_MODES:
-            raise ValueError(f"exit mode must be one of {', '.join(EXIT_MODES)}")
-        if not self.course_speed_m_s >= 0:
-            raise ValueError("course speed threshold must be >= 0")
-
-    @property
-    def land_on_exit(self) -> bool:
-        return self.exit_mode == "land"
-
-
-@dataclass
-class Status:
-    """What the live status line shows."""
-
-    phase: str
-    t_s: float
-    step: int
-    steps: int | None
-    mode: str
-    armed: bool
-    failsafe: str
-    distance_m: float | None
-    decision_hz: float
-    stream_hz: float
-    alt_m: float | None
-
-
-@dataclass
-class FlightResult:
-    """A flight's outcome: the decision-step record, events, counters, exit code."""
-
-    exit_code: int
-    reason: str
-    autopilot: str
-    frame: dict[str, Any]
-    distances: list[float] = field(default_factory=list)
-    rewards: list[float] = field(default_factory=list)
-    terms: dict[str, list[float]] = field(default_factory=dict)
-    uav: list[list[float]] = field(default_factory=list)
-    target: list[list[float]] = field(default_factory=list)
-    actions: list[list[float]] = field(default_factory=list)
-    events: list[Event] = field(default_factory=list)
-    counters: Counters = field(default_factory=Counters)
-    vehicle_time_s: float = 0.0
-    """Vehicle seconds tracked: t_0 to the end of the last decision step."""
-    wall_time_s: float = 0.0
-    takeoff_wall_s: float | None = None
-    decision_latency_ms: list[float] = field(default_factory=list)
-    """Per decision: wall ms from the loop pass that decides to its setpoint sent
-    (observation, policy, setpoint, send)."""
-    decision_due_latency_ms: list[float] = field(default_factory=list)
-    """Per decision: wall ms from its due time t_k (on the vehicle clock) to its setpoint
-    sent: wake-up, input parsing, observation, policy, setpoint, send."""
-    decision_sends: list[tuple[float, float]] = field(default_factory=list)
-    """Per decision sent: (t_k vehicle s, wall clock just before its send)."""
-    sim_summary: str | None = None
-    """``--sim``: the simulator's exit line."""
-    telemetry: dict[str, Any] = field(default_factory=dict)
-    """The rate watchdog's view at the end: asked and received Hz, re-asserts; and
-    ``tracking_gpi_hz``, vehicle GLOBAL_POSITION_INT received per tracked second."""
-    exit_mode: str | None = None
-    """The mode the flight ended in (or ``GUIDED``: left in it on zero velocity)."""
-    vehicle_speed_cap_m_s: float | None = None
-    """The vehicle's own speed limit read at start (PX4 MPC_XY_VEL_MAX), if any."""
-
-
-class _Rate:
-    """Events per vehicle second over the last ``window_s``."""
-
-    def __init__(self, window_s: float = 2.0) -> None:
-        self.window_s = window_s
-        self.times: list[float] = []
-
-    def add(self, t_s: float) -> None:
-        self.times.append(t_s)
-
-    def hz(self, now_s: float) -> float:
-        cut = now_s - self.window_s
-        while self.times and self.times[0] < cut:
-            self.times.pop(0)
-        return len(self.times) / self.window_s
 
 
 class FlightController:
@@ -286,8 +160,8 @@ class FlightController:
         self.failsafe = Failsafe.OK
         self.failsafe_since = 0.0
         self.step = 0
-        self.decision_rate = _Rate()
-        self.stream_rate = _Rate()
+        self.decision_rate = EventRate()
+        self.stream_rate = EventRate()
         self.last_distance: float | None = None
         self.last_input_wall = wall()
         self._next_rec_t = -math.inf

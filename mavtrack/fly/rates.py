@@ -16,8 +16,8 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
-WINDOW_S = 1.0
-LOW_FRACTION = 0.8
+WINDOW_S = 2.0
+LOW_FRACTION = 0.7
 HOLDOFF_S = 1.5
 """Vehicle seconds after a re-assert before the rate is judged again (the window refills)."""
 MAX_QUICK_TRIES = 3
@@ -88,3 +88,20 @@ class RateWatchdog:
             s.name: {"asked_hz": s.hz, "received_hz": self.hz(mid, now_s), "reasserts": s.reasserts}
             for mid, s in self.streams.items()
         }
+
+
+class EventRate:
+    """Events per vehicle second over the last ``window_s``."""
+
+    def __init__(self, window_s: float = 2.0) -> None:
+        self.window_s = window_s
+        self.times: list[float] = []
+
+    def add(self, t_s: float) -> None:
+        self.times.append(t_s)
+
+    def hz(self, now_s: float) -> float:
+        cut = now_s - self.window_s
+        while self.times and self.times[0] < cut:
+            self.times.pop(0)
+        return len(self.times) / self.window_s

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from mavtrack.fly.loop import FlightResult, Status
+from mavtrack.fly.flight import FlightResult, Status
 from mavtrack.metrics import episode_metrics, json_safe, summarize
 
 
