@@ -44,7 +44,7 @@ class ArduPilot(Autopilot):
         if choice in ("auto", "brake"):
             return ExitPlan(CopterMode.BRAKE, "BRAKE", "holds position and height")
         if choice == "guided":
-            return ExitPlan(None, "GUIDED", "zero velocity, left in GUIDED")
+            return ExitPlan(None, "GUIDED", "held after GUID_TIMEOUT; any GCS may command it")
         if choice in ("loiter", "hold"):
             return ExitPlan(
                 self.modes.hold,
@@ -57,4 +57,4 @@ class ArduPilot(Autopilot):
 
     def fallback_exit(self) -> ExitPlan:
         """When BRAKE is refused (no position estimate): stay in GUIDED on zero velocity."""
-        return ExitPlan(None, "GUIDED", "BRAKE refused: zero velocity, left in GUIDED")
+        return ExitPlan(None, "GUIDED", "BRAKE refused; held after GUID_TIMEOUT")
