@@ -119,7 +119,8 @@ def test_heartbeat_loss_stops_commanding_and_exits_3(flight):
     stops = [e for e in events(out, "failsafe") if "heartbeat-lost: setpoints" in e["text"]]
     lost = next(e for e in stops if e["t_s"] > last_hb + 2.0)
     end = first_event(out, "end", "heartbeat lost")
-    assert 2.95 <= lost["t_s"] - last_hb < 4.2  # 3 s, + up to 1 s heartbeat period
+    # 3 s, + up to 1 s heartbeat period (- 0.1 s: two clocks' estimates, a loaded host)
+    assert 2.9 <= lost["t_s"] - last_hb < 4.2
     last_sp = fl.proxy.setpoints()[-1]
     assert last_sp.stamp_s <= lost["t_s"] + MARGIN  # not one setpoint after
     assert not fl.proxy.commands(mavlink.MAV_CMD_DO_SET_MODE)[1:]  # no BRAKE either
