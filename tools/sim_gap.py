@@ -13,12 +13,15 @@ defines them (``mavtrack.metrics``). Each flight is one JSON line in ``--out`` a
 ends, so a run that is stopped resumes where it was (``--resume``, the default when the
 file exists). Episodes go outermost: after the first pass every cell has one episode.
 
-**Host load is not the vehicle.** At 30x on a loaded machine a process starved for 50 ms
-wall is 1.5 vehicle seconds without a setpoint or a heartbeat, which trips PX4's
-COM_OF_LOSS_T (1 s), ArduPilot's GUID_TIMEOUT (3 s) or the controller's own failsafes. So
-the benchmark raises exactly those timeouts (:data:`BENCH_FLY_ARGS`, :data:`BENCH_SIM_ARGS`)
-and flies a flight that still did not complete its 400 steps once more (``--retries``).
-None of them changes how the vehicle flies a setpoint stream that keeps coming.
+**Host load is not the vehicle.** On a loaded machine a starved process at 30x is 1.5
+vehicle seconds without a setpoint or a heartbeat per 50 ms wall, and a simulator that
+falls behind its speedup runs its ticks in batches on stale setpoints: pursuit on circle
+(firmware, ArduPilot) returned 157 at 30x at load 12 and 912 at 10x. So the benchmark
+flies at 12x, raises the timeouts a stall trips (:data:`BENCH_FLY_ARGS`,
+:data:`BENCH_SIM_ARGS`: none changes how a vehicle flies a stream that keeps coming), and
+counts only clean flights (:func:`clean`: 400 steps, the simulator's "clock slipped"
+under 1 s, no stale-telemetry hover); another is flown again (``--retries``) and, if
+still not clean, left out of the means (the ``n`` column says how many counted).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -47,6 +51,8 @@ AUTOPILOTS = ("ardupilot", "px4")
 BENCH_FLY_ARGS = ("--heartbeat-timeout", "10", "--heartbeat-grace", "60",
                   "--telemetry-timeout", "3")  # fmt: skip
 BENCH_SIM_ARGS = {"ardupilot": ("GUID_TIMEOUT=30",), "px4": ("COM_OF_LOSS_T=30",)}
+MAX_SLIP_S = 1.0
+"""Simulated seconds the simulator may fall behind its speedup in a flight that counts."""
 
 
 def shipped_policies() -> list[str]:
@@ -79,8 +85,26 @@ def fly(policy: str, task: str, model: str, autopilot: str, seed: int, speedup: 
         "steps": f["steps"],
         "reason": f["reason"],
         "failsafes": f["failsafe_entries"],
+        "slip_s": slip_s(f.get("sim") or ""),
     }
     return row
+
+
+def slip_s(sim_line: str) -> float:
+    """Seconds the simulator fell behind its speedup (its exit line's "clock slipped")."""
+    m = re.search(r"clock slipped ([0-9.]+) s", sim_line)
+    return float(m.group(1)) if m else 0.0
+
+
+def clean(r: dict) -> bool:
+    """Flown as on an unloaded host: 400 steps, exit 0, the simulator kept its speedup
+    (slip under :data:`MAX_SLIP_S`) and no stale-telemetry hover (a starved process)."""
+    return (
+        r.get("steps") == 400
+        and r.get("exit_code") == 0
+        and r.get("slip_s", 0.0) < MAX_SLIP_S
+        and "telemetry-stale" not in (r.get("failsafes") or {})
+    )
 
 
 def env_rows(policies: list[str], tasks: list[str], seed: int, episodes: int) -> list[dict]:
@@ -104,8 +128,8 @@ def mean(values: list) -> float | None:
 
 
 def complete(r: dict) -> bool:
-    """A flight that flew its 400 steps (the env rows always do)."""
-    return "error" not in r and (r["model"] == "env" or (r.get("steps") == 400))
+    """A flight that counts (:func:`clean`; the env rows always do)."""
+    return "error" not in r and (r["model"] == "env" or clean(r))
 
 
 def summarize(rows: list[dict]) -> dict:
@@ -192,11 +216,13 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", action="append", help="repeatable (default: pursuit + shipped)")
     ap.add_argument("--task", action="append", help="repeatable (default: the 8 test tasks)")
-    ap.add_argument("--model", action="append", choices=MODELS, help="default: both")
+    ap.add_argument("--model", action="append", choices=MODELS,
+                    help="default: both, in this order (firmware first: --model firmware "
+                    "--model ideal)")  # fmt: skip
     ap.add_argument("--autopilot", action="append", choices=AUTOPILOTS, help="default: both")
     ap.add_argument("--episodes", type=int, default=2, help="seeds per cell (default 2)")
     ap.add_argument("--seed", type=int, default=EVAL_SEED_START, help="first seed (10^9)")
-    ap.add_argument("--speedup", type=float, default=30.0, help="fly --sim speedup (30)")
+    ap.add_argument("--speedup", type=float, default=12.0, help="fly --sim speedup (12)")
     ap.add_argument("--retries", type=int, default=2, help="re-flights of an incomplete one")
     ap.add_argument("--out", type=Path, help="JSON lines, one per flight (resumed if present)")
     ap.add_argument("--json", action="store_true", help="print every row and summary as JSON")
@@ -211,8 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     tasks = args.task or list(TEST_TASKS)
     models = args.model or list(MODELS)
     autopilots = args.autopilot or list(AUTOPILOTS)
-    plan = [(p, t, m, a, args.seed + i) for i in range(args.episodes) for p in policies
-            for t in tasks for a in autopilots for m in models]  # fmt: skip
+    plan = [(p, t, m, a, args.seed + i) for i in range(args.episodes) for m in models
+            for p in policies for t in tasks for a in autopilots]  # fmt: skip
     done: dict[tuple, dict] = {}
     if args.out is not None and args.out.exists():
         for line in args.out.read_text().splitlines():
@@ -229,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
             prog.update(bar, description=f"{p} {t} {m} {a} seed {seed}")
             for _ in range(1 + max(args.retries, 0)):
                 r = fly(p, t, m, a, seed, args.speedup)
-                if r.get("steps") == 400 and r["exit_code"] == 0:
+                if clean(r):
                     break
             rows.append(r)
             if args.out is not None:
