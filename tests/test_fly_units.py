@@ -122,6 +122,28 @@ def test_a_stamp_that_arrived_late_does_not_set_the_clock_back():
     assert clock.now() == pytest.approx(5.4)
 
 
+def test_the_heading_is_the_course_when_moving_and_the_nose_when_not():
+    """Eq. 4's psi is the velocity's direction (the env's): the course over ground from
+    GLOBAL_POSITION_INT vx, vy at or above 1 m/s; the nose (ATTITUDE.yaw) below it."""
+    from types import SimpleNamespace
+
+    from sim.mavlink.protocol.geo import GeoPoint
+
+    est = VehicleEstimate(ArenaFrame(GeoPoint(-35.0, 149.0, 0.0)), course_speed_m_s=1.0)
+    est.on_attitude(SimpleNamespace(yaw=0.5), 10.0)
+
+    def fix(vx_cm: int, vy_cm: int) -> SimpleNamespace:
+        return SimpleNamespace(lat=-350000000, lon=1490000000, hdg=65535, relative_alt=10_000,
+                               vx=vx_cm, vy=vy_cm, vz=0)  # fmt: skip
+
+    est.on_global_position(fix(0, 500), 10.0)  # 5 m/s east, the nose 0.5 rad
+    assert est.heading_rad == pytest.approx(math.pi / 2)
+    assert est.nose_rad == pytest.approx(0.5)
+    assert est.state_at(10.0)[2] == pytest.approx(math.pi / 2)
+    est.on_global_position(fix(50, 50), 10.1)  # 0.7 m/s: below the threshold
+    assert est.heading_rad == pytest.approx(0.5)
+
+
 def test_setpoints_follow_eq5_and_eq1_and_respect_the_limits():
     state = make_state(0.0, 900.0, 0.0, 10.0)
     sp = decide_setpoint(np.array([0.1, 0.5]), state, UAV_LIMITS)
@@ -185,6 +207,8 @@ def test_no_heartbeat_exits_non_zero_naming_the_connection():
         (["--episodes", "2"], "--episodes needs --sim"),
         (["--origin", "95,0"], "latitude"),
         (["--sim", "--task", "nope"], "nope"),
+        (["--land-on-exit", "--exit-mode", "hold"], "contradicts --exit-mode"),
+        (["--sim", "--rc-throttle", "5000"], "--rc-throttle must be in"),
     ],
 )
 def test_user_errors_exit_2(args, message, capsys):
