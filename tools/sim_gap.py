@@ -226,9 +226,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--retries", type=int, default=2, help="re-flights of an incomplete one")
     ap.add_argument("--out", type=Path, help="JSON lines, one per flight (resumed if present)")
     ap.add_argument("--json", action="store_true", help="print every row and summary as JSON")
+    ap.add_argument("--report", action="store_true",
+                    help="fly nothing: the tables of the flights already in --out")  # fmt: skip
     args = ap.parse_args(argv)
     if args.episodes < 1:
         ap.error("--episodes must be >= 1")
+    if args.report and args.out is None:
+        ap.error("--report needs --out")
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
@@ -246,7 +250,7 @@ def main(argv: list[str] | None = None) -> int:
             if complete(r):
                 done[(r["policy"], r["task"], r["model"], r["autopilot"], r["seed"])] = r
     rows = [done[k] for k in plan if k in done]
-    todo = [k for k in plan if k not in done]
+    todo = [] if args.report else [k for k in plan if k not in done]
     t0 = time.monotonic()
     with Progress("[progress.description]{task.description}", BarColumn(),
                   MofNCompleteColumn(), TimeElapsedColumn(), console=console) as prog:  # fmt: skip
