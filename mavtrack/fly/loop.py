@@ -406,7 +406,8 @@ class FlightController:
     # --- phases -------------------------------------------------------------------------
 
     def prepare(self) -> None:
-        """Arena frame, a first fix and the telemetry rates."""
+        """The exit plan (a bad --exit-mode fails here, before any command), the telemetry
+        rates, the arena frame, a first fix, the vehicle's parameters (PX4 MPC_XY_VEL_MAX)."""
         self.phase = "preparing"
         try:
             self.exit_plan = self.autopilot.exit_mode(self.cfg.exit_mode)
