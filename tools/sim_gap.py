@@ -212,6 +212,40 @@ def print_tables(rows: list[dict], console) -> None:
     console.print(tab)
 
 
+def markdown_tables(rows: list[dict]) -> str:
+    """The tables of :func:`print_tables` as Markdown (for docs/fly.md)."""
+    s = summarize(rows)
+    names = {("env", "-"): "eval (env)"} | {(m, a): f"{m} {a}" for m, a in VARIANTS[1:]}
+    out = []
+    for metric, title, fmt in (
+        ("return", "Return", "{:.1f}"),
+        ("capture_step", "Capture step", "{:.0f}"),
+        ("in_d", "Time in D", "{:.3f}"),
+    ):
+        out += [f"{title}:", "", "| policy | task | " + " | ".join(names[v] for v in VARIANTS)
+                + " |", "|---|---|" + "---:|" * len(VARIANTS)]  # fmt: skip
+        for p, t in sorted({(k[0], k[1]) for k in s}):
+            cells = []
+            for m, a in VARIANTS:
+                c = s.get((p, t, m, a))
+                val = None if c is None else c[metric]
+                cells.append("-" if val is None else fmt.format(val))
+            out.append(f"| {p} | {t} | " + " | ".join(cells) + " |")
+        out.append("")
+    pv = paired_vs_pursuit(rows)
+    out += ["Policy - pursuit, return, paired over the tasks (mean ± s.e., n):", "",
+            "| policy | " + " | ".join(names[v] for v in VARIANTS) + " |",
+            "|---|" + "---:|" * len(VARIANTS)]  # fmt: skip
+    for p in sorted({k[0] for k in pv}):
+        cells = []
+        for m, a in VARIANTS:
+            c = pv.get((p, m, a))
+            se = "" if c is None or c["stderr"] is None else f" ± {c['stderr']:.1f}"
+            cells.append("-" if c is None else f"{c['diff']:+.1f}{se} ({c['n']})")
+        out.append(f"| {p} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", action="append", help="repeatable (default: pursuit + shipped)")
@@ -226,6 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--retries", type=int, default=2, help="re-flights of an incomplete one")
     ap.add_argument("--out", type=Path, help="JSON lines, one per flight (resumed if present)")
     ap.add_argument("--json", action="store_true", help="print every row and summary as JSON")
+    ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
     ap.add_argument("--report", action="store_true",
                     help="fly nothing: the tables of the flights already in --out")  # fmt: skip
     args = ap.parse_args(argv)
@@ -276,6 +311,8 @@ def main(argv: list[str] | None = None) -> int:
         paired = {"|".join(k): v for k, v in paired_vs_pursuit(rows).items()}
         print(json.dumps({"rows": rows, "summary": summary, "vs_pursuit": paired,
                           "wall_s": wall, "flights": len(todo)}))  # fmt: skip
+    elif args.markdown:
+        print(markdown_tables(rows))
     else:
         print_tables(rows, Console(width=int(os.environ.get("COLUMNS", "200"))))
         console.print(f"{len(todo)} flights in {wall:.0f} s wall")
