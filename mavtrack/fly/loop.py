@@ -1,17 +1,25 @@
-"""The flight loop: observe, decide at the trained period, stream setpoints, watch failsafes.
+"""The flight loop: the phases of a flight, one thread, in vehicle time.
 
-One thread, one loop pass per input or deadline (all deadlines in vehicle time):
+:meth:`FlightController.run` is the flight: :meth:`~FlightController.prepare` (exit plan,
+telemetry rates, arena frame, a first fix, the vehicle's parameters), then
+:meth:`~FlightController.takeoff` or :meth:`~FlightController.wait_for_pilot`, then
+:meth:`~FlightController.track`, then :meth:`~FlightController.stop_vehicle` and the
+parameter restore. What differs between ArduPilot and PX4 (takeoff sequence, velocity
+mode entry, setpoint fields, parameter checks, exit modes) is the
+:class:`~mavtrack.fly.autopilots.base.Autopilot` of the vehicle's family.
+
+One loop pass per input or deadline:
 
 - every parsed message updates the state through a link hook (so nothing is lost while
   a command waits for its ACK): the vehicle clock, the vehicle's fix and attitude, its
-  mode and armed state, the target's fixes;
+  mode and armed state, the target's fixes, the received telemetry rates;
 - at each decision time t_k = t_0 + k dt the state is projected to t_k, step k's
   distance and Eq. 9 reward are taken, and (no failsafe) the policy acts on the env's
-  exact Eq. 4 observation; its action becomes a 2503 setpoint (:mod:`.setpoints`);
+  exact Eq. 4 observation; its action becomes a setpoint (:mod:`.setpoints`);
 - the current setpoint is re-sent at ``stream_hz`` (20 Hz) of vehicle time in between,
   so GUID_TIMEOUT and PX4's offboard loss never fire in normal flight; a decision's
   setpoint goes out first in its pass and takes the stream slot of t_k;
-- a 1 Hz companion HEARTBEAT;
+- a 1 Hz companion HEARTBEAT; the rate watchdog (:mod:`.rates`);
 - the failsafes of :mod:`.failsafe`, highest priority first.
 
 The episode is steps 1..T after t_0 = the moment the takeoff completed (or, without
@@ -24,11 +32,12 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
+from mavtrack.fly.autopilots import ExitPlan, driver_for
 from mavtrack.fly.clock import VehicleClock
 from mavtrack.fly.failsafe import (
     EXIT_ERROR,
@@ -39,29 +48,35 @@ from mavtrack.fly.failsafe import (
     Counters,
     Event,
     Failsafe,
-    FailsafeConfig,
     Inputs,
     assess,
 )
-from mavtrack.fly.setpoints import SafetyLimits, Setpoint, decide_setpoint
+from mavtrack.fly.flight import FlightConfig, FlightError, FlightResult, Status
+from mavtrack.fly.rates import EventRate, RateWatchdog
+from mavtrack.fly.setpoints import Setpoint, decide_setpoint
 from mavtrack.fly.state import ArenaFrame, VehicleEstimate
 from mavtrack.fly.target import TargetTracker
-from mavtrack.link.companion import CompanionLink, LinkError
+from mavtrack.link.companion import CommandRefused, CompanionLink, LinkError
 from mavtrack.policy import Policy
 from sim.dynamics import HEADING
+from sim.mavlink.protocol.client import ClientTimeout
 from sim.mavlink.protocol.dialect import mavlink
-from sim.mavlink.protocol.geo import GeoPoint
-from sim.mavlink.protocol.modes import Autopilot, is_armed
-from sim.tracking import ObservationScales, RewardParams, distance, los_angle, observation
+from sim.mavlink.protocol.modes import is_armed
+from sim.tracking import distance, los_angle, observation
 from sim.tracking import reward_terms as eq9_terms
 
 LANDED_IN_AIR = mavlink.MAV_LANDED_STATE_IN_AIR
 MSG_HOME_POSITION = mavlink.MAVLINK_MSG_ID_HOME_POSITION
 RECORD_TELEMETRY_HZ = 5.0
+"""Measured telemetry rows recorded per vehicle second (between decisions)."""
 HEARTBEAT_WALL_FLOOR_S = 3.0
 """Before tracking, at a speedup above 1: wall seconds without a heartbeat before the
 heartbeat grace can end a flight (``FlightController._heartbeat_gone``)."""
-"""Measured telemetry rows recorded per vehicle second (between decisions)."""
+RATE_REQUEST_WALL_S = (1.0, 2.0, 3.0)
+"""Wall seconds to wait for each SET_MESSAGE_INTERVAL ACK before the flight (a vehicle
+still starting up, e.g. a simulator on a busy host, may be slow to answer the first)."""
+MSG_GPI = mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT
+MSG_ATTITUDE = mavlink.MAVLINK_MSG_ID_ATTITUDE
 USED_MESSAGES = frozenset(
     getattr(mavlink, f"MAVLINK_MSG_ID_{name}")
     for name in (
@@ -72,122 +87,6 @@ USED_MESSAGES = frozenset(
 """What the controller reads; on UDP other frames (and frames of systems other than the
 vehicle and the target) are not even decoded."""
 TIMESTAMPED = frozenset({"GLOBAL_POSITION_INT", "ATTITUDE", "LOCAL_POSITION_NED"})
-
-
-class FlightError(RuntimeError):
-    """The flight cannot start or go on (refused command, no home, takeoff timeout)."""
-
-
-@dataclass
-class FlightConfig:
-    """Everything the loop needs; ``mavtrack fly`` flags map one to one."""
-
-    steps: int | None = None
-    """Decision steps to fly (400 with ``--sim``); None: until stopped."""
-    takeoff: bool = False
-    altitude_m: float = 50.0
-    origin: GeoPoint | None = None
-    """Arena origin; None: the vehicle's HOME_POSITION."""
-    target_sysid: int = 2
-    speedup: float = 1.0
-    stream_hz: float = 20.0
-    telemetry_hz: float = 10.0
-    """Asked of the vehicle for GLOBAL_POSITION_INT and ATTITUDE (SET_MESSAGE_INTERVAL)."""
-    scales: ObservationScales = ObservationScales()
-    reward_params: RewardParams = RewardParams()
-    safety: SafetyLimits = field(default_factory=SafetyLimits)
-    failsafe: FailsafeConfig = field(default_factory=FailsafeConfig)
-    land_on_exit: bool = False
-    takeoff_timeout_s: float | None = None
-    """Vehicle seconds for the climb; default altitude / 1 m/s + 30 s."""
-    pilot_timeout_s: float | None = None
-    """Without ``--takeoff``: vehicle seconds to wait for the pilot; None waits forever."""
-    status_period_s: float = 0.25
-    """Wall seconds between status callbacks."""
-
-    @property
-    def decision_period_s(self) -> float:
-        return self.scales.limits.dt
-
-    def __post_init__(self) -> None:
-        if self.steps is not None and self.steps < 1:
-            raise ValueError("steps must be >= 1")
-        if not 0 < self.altitude_m <= 10_000:
-            raise ValueError("altitude must be in (0, 10000] m")
-        if not 2.0 < self.stream_hz <= 100.0:
-            raise ValueError("stream rate must be in (2, 100] Hz (PX4 needs > 2 Hz)")
-        if not 0.5 <= self.telemetry_hz <= 50.0:
-            raise ValueError("telemetry rate must be in [0.5, 50] Hz")
-        if not self.speedup > 0:
-            raise ValueError("speedup must be positive")
-
-
-@dataclass
-class Status:
-    """What the live status line shows."""
-
-    phase: str
-    t_s: float
-    step: int
-    steps: int | None
-    mode: str
-    armed: bool
-    failsafe: str
-    distance_m: float | None
-    decision_hz: float
-    stream_hz: float
-    alt_m: float | None
-
-
-@dataclass
-class FlightResult:
-    """A flight's outcome: the decision-step record, events, counters, exit code."""
-
-    exit_code: int
-    reason: str
-    autopilot: str
-    frame: dict[str, Any]
-    distances: list[float] = field(default_factory=list)
-    rewards: list[float] = field(default_factory=list)
-    terms: dict[str, list[float]] = field(default_factory=dict)
-    uav: list[list[float]] = field(default_factory=list)
-    target: list[list[float]] = field(default_factory=list)
-    actions: list[list[float]] = field(default_factory=list)
-    events: list[Event] = field(default_factory=list)
-    counters: Counters = field(default_factory=Counters)
-    vehicle_time_s: float = 0.0
-    """Vehicle seconds tracked: t_0 to the end of the last decision step."""
-    wall_time_s: float = 0.0
-    takeoff_wall_s: float | None = None
-    decision_latency_ms: list[float] = field(default_factory=list)
-    """Per decision: wall ms from the loop pass that decides to its setpoint sent
-    (observation, policy, setpoint, send)."""
-    decision_due_latency_ms: list[float] = field(default_factory=list)
-    """Per decision: wall ms from its due time t_k (on the vehicle clock) to its setpoint
-    sent: wake-up, input parsing, observation, policy, setpoint, send."""
-    decision_sends: list[tuple[float, float]] = field(default_factory=list)
-    """Per decision sent: (t_k vehicle s, wall clock just before its send)."""
-    sim_summary: str | None = None
-    """``--sim``: the simulator's exit line."""
-    link: dict[str, Any] = field(default_factory=dict)
-    """What the link received and dropped (:meth:`CompanionLink.link_stats`)."""
-
-
-class _Rate:
-    """Events per vehicle second over the last ``window_s``."""
-
-    def __init__(self, window_s: float = 2.0) -> None:
-        self.window_s = window_s
-        self.times: list[float] = []
-
-    def add(self, t_s: float) -> None:
-        self.times.append(t_s)
-
-    def hz(self, now_s: float) -> float:
-        cut = now_s - self.window_s
-        while self.times and self.times[0] < cut:
-            self.times.pop(0)
-        return len(self.times) / self.window_s
 
 
 class FlightController:
@@ -215,7 +114,24 @@ class FlightController:
         self.wall0 = wall()
         self.clock = VehicleClock(config.speedup, wall)
         self.modes = link.modes
+        self.autopilot = driver_for(link.modes)
         self.limits = config.scales.limits
+        self.safety = config.safety
+        """``config.safety`` with the vehicle's own speed cap (PX4 MPC_XY_VEL_MAX) folded in."""
+        self.exit_plan: ExitPlan | None = None
+        self.ended_in: str | None = None
+        self.hold_alt_m: float | None = None
+        """The height tracking holds (the takeoff altitude, or where the pilot handed over)."""
+        self.rates = RateWatchdog(
+            {
+                MSG_GPI: ("GLOBAL_POSITION_INT", config.telemetry_hz),
+                MSG_ATTITUDE: ("ATTITUDE", config.telemetry_hz),
+            }
+        )
+        self.tracking_gpi = 0
+        self._rates_warned = False
+        self._hold_stream = False
+        """While set, each stream slot re-sends a hold built at the current nose."""
         self.frame: ArenaFrame | None = None
         self.estimate: VehicleEstimate | None = None
         self.tracker: TargetTracker | None = None
@@ -245,8 +161,8 @@ class FlightController:
         self.failsafe = Failsafe.OK
         self.failsafe_since = 0.0
         self.step = 0
-        self.decision_rate = _Rate()
-        self.stream_rate = _Rate()
+        self.decision_rate = EventRate()
+        self.stream_rate = EventRate()
         self.last_distance: float | None = None
         self.last_input_wall = wall()
         self._next_rec_t = -math.inf
@@ -277,6 +193,9 @@ class FlightController:
             elif kind == "GLOBAL_POSITION_INT":
                 t = msg.time_boot_ms * 1e-3
                 self.telemetry_t = t
+                self.rates.on_message(MSG_GPI, self.clock.now())
+                if self.track_t0 is not None and self.phase == "tracking":
+                    self.tracking_gpi += 1
                 if self.estimate is not None:
                     self.estimate.on_global_position(msg, t)
                     fix = self.estimate.fix
@@ -284,6 +203,7 @@ class FlightController:
                         self._next_rec_t = t + 1.0 / RECORD_TELEMETRY_HZ
                         self.recorder.log_telemetry(t, self.estimate.state_at(t), fix.vn, fix.ve)
             elif kind == "ATTITUDE":
+                self.rates.on_message(MSG_ATTITUDE, self.clock.now())
                 if self.estimate is not None:
                     self.estimate.on_attitude(msg, msg.time_boot_ms * 1e-3)
             elif kind == "EXTENDED_SYS_STATE":
@@ -302,9 +222,13 @@ class FlightController:
         self.heartbeat_wall = self.wall()
         self.armed = is_armed(msg.base_mode)
         if msg.custom_mode != self.mode:
-            old = "-" if self.mode is None else self.modes.name(self.mode)
-            self.mode = msg.custom_mode
-            self.event("mode", f"{old} -> {self.modes.name(self.mode)}")
+            self.note_mode(msg.custom_mode)
+
+    def note_mode(self, custom_mode: int, how: str = "") -> None:
+        """The vehicle is in ``custom_mode`` (a heartbeat said so, or an ACK: ``how``)."""
+        old = "-" if self.mode is None else self.modes.name(self.mode)
+        self.mode = custom_mode
+        self.event("mode", f"{old} -> {self.modes.name(custom_mode)}{' ' + how if how else ''}")
 
     def event(self, kind: str, text: str, level: str = "INFO") -> Event:
         t = self.clock.now()
@@ -318,9 +242,19 @@ class FlightController:
 
     # --- output -------------------------------------------------------------------------
 
+    def stream_hold(self) -> None:
+        """Stream hold setpoints from now on, each at the nose of the moment (PX4 wants
+        a stream before OFFBOARD; a frozen heading would turn the vehicle on entry)."""
+        self.stream = Setpoint.hold(self._nose())
+        self.stream_enabled = True
+        self._hold_stream = True
+
+    def _nose(self) -> float:
+        return self.estimate.nose_rad if self.estimate is not None else 0.0
+
     def _send_setpoint(self, sp: Setpoint) -> None:
         now = self.clock.now()
-        self.link.send_velocity(sp.vn, sp.ve, yaw_rad=sp.yaw, time_boot_ms=int(now * 1000))
+        self.autopilot.send_setpoint(self, sp, int(now * 1000))
         self.counters.setpoints += 1
         if self.phase == "tracking" and self._last_setpoint_t is not None:
             gap = now - self._last_setpoint_t
@@ -340,6 +274,7 @@ class FlightController:
             self.link.send_heartbeat()
             self.next_heartbeat_t = now + 1.0 / self.link.identity.heartbeat_hz
         self._stream_if_due()  # the poll may have moved the clock past a slot
+        self._watch_rates(now)
         wall = self.wall()
         if self.on_status is not None and wall >= self.next_status_wall:
             self.next_status_wall = wall + self.cfg.status_period_s
@@ -355,8 +290,37 @@ class FlightController:
             slot = self.next_stream_t
             missed = int((now - slot) / period)
             self.counters.missed_stream_slots += missed
+            if self._hold_stream:
+                self.stream = Setpoint.hold(self._nose())
             self._send_setpoint(self.stream)
             self.next_stream_t = slot + (missed + 1) * period
+
+    def _watch_rates(self, now: float) -> None:
+        """Re-assert the telemetry rates the watchdog finds fallen (:mod:`.rates`); the
+        first time, say so (once a flight)."""
+        low = []
+        for msg_id, measured, _first in self.rates.due(now):
+            self._ask_rate(msg_id)
+            low.append(f"{self.rates.streams[msg_id].name} at {measured:.1f} Hz")
+        if low and not self._rates_warned:
+            self._rates_warned = True
+            self.event(
+                "rates",
+                f"{', '.join(low)}, asked {self.cfg.telemetry_hz:g} Hz (another GCS's "
+                "REQUEST_DATA_STREAM?): asking again whenever it falls",
+                "WARN",
+            )
+
+    def _ask_rate(self, msg_id: int) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL without waiting (its ACK comes through the hooks)."""
+        self.link.send_command(
+            mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(msg_id), 1e6 / self.cfg.telemetry_hz
+        )
+
+    def pump_for(self, vehicle_s: float) -> None:
+        """Serve the link for ``vehicle_s`` vehicle seconds."""
+        t_end = self.clock.now() + vehicle_s
+        self._pump_until(lambda: self.clock.now() >= t_end, None, "", False, False)
 
     def _stream_due_at(self) -> float | None:
         """Vehicle time of the next stream re-send; None when nothing streams or when the
@@ -443,15 +407,14 @@ class FlightController:
     # --- phases -------------------------------------------------------------------------
 
     def prepare(self) -> None:
-        """Arena frame, a first fix and the telemetry rates."""
+        """The exit plan (a bad --exit-mode fails here, before any command), the telemetry
+        rates, the arena frame, a first fix, the vehicle's parameters (PX4 MPC_XY_VEL_MAX)."""
         self.phase = "preparing"
-        for msg_id in (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_ATTITUDE):
-            if not self.link.set_message_interval(msg_id, self.cfg.telemetry_hz):
-                self.event(
-                    "rates",
-                    f"vehicle refused {self.cfg.telemetry_hz:g} Hz for msg {msg_id}",
-                    "WARN",
-                )
+        try:
+            self.exit_plan = self.autopilot.exit_mode(self.cfg.exit_mode)
+        except ValueError as exc:
+            raise FlightError(f"--exit-mode {self.cfg.exit_mode}: {exc}") from None
+        self._request_rates()
         if self.cfg.origin is not None:
             self.frame = ArenaFrame(self.cfg.origin, "--origin")
         else:
@@ -476,7 +439,7 @@ class FlightController:
         self.event(
             "frame", f"arena origin {o.lat_deg:.7f},{o.lon_deg:.7f} from {self.frame.source}"
         )
-        self.estimate = VehicleEstimate(self.frame)
+        self.estimate = VehicleEstimate(self.frame, self.cfg.course_speed_m_s)
         self.tracker = TargetTracker(
             self.frame, self.cfg.target_sysid, self.cfg.failsafe.target_timeout_s
         )
@@ -487,6 +450,46 @@ class FlightController:
         if att is not None:
             self.estimate.on_attitude(att, att.time_boot_ms * 1e-3)
         self._pump_until(lambda: self.estimate.fix is not None, 10.0, "waiting for a position fix")
+        self.autopilot.check_parameters(self)
+        cap = self.autopilot.speed_cap_m_s
+        if cap is not None and cap < self.limits.speed_max:
+            mine = self.safety.max_speed_m_s
+            capped = cap if mine is None else min(mine, cap)
+            self.safety = replace(self.safety, max_speed_m_s=capped)
+
+    def _request_rates(self) -> None:
+        """SET_MESSAGE_INTERVAL for GLOBAL_POSITION_INT and ATTITUDE, each ACK waited for
+        in wall time (:data:`RATE_REQUEST_WALL_S`); a refusal is said, a missing ACK is
+        left to the rate watchdog, which asks again while the rate is low."""
+        names = {MSG_GPI: "GLOBAL_POSITION_INT", MSG_ATTITUDE: "ATTITUDE"}
+        hz = self.cfg.telemetry_hz
+        for msg_id, name in names.items():
+            ack = None
+            for wait_s in RATE_REQUEST_WALL_S:
+                try:
+                    ack = self.link.command(
+                        mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                        float(msg_id),
+                        1e6 / hz,
+                        timeout_s=wait_s,
+                    )
+                    break
+                except ClientTimeout:
+                    continue
+            if ack is None:
+                self.event(
+                    "rates",
+                    f"no ACK for {hz:g} Hz of {name} in {sum(RATE_REQUEST_WALL_S):g} s wall: "
+                    "the rate watchdog will ask again",
+                    "WARN",
+                )
+            elif not ack.accepted:
+                self.event(
+                    "rates",
+                    f"vehicle refused {hz:g} Hz of {name} (MAV_RESULT {ack.result})",
+                    "WARN",
+                )
+        self.rates.start(self.clock.now())
 
     def _airborne(self) -> bool:
         """At the tracking altitude (within 1 m) and no longer climbing; notes the fix's
@@ -502,7 +505,6 @@ class FlightController:
     def takeoff(self) -> None:
         """Mode, arm, climb to the tracking altitude; every ACK checked."""
         self.phase = "takeoff"
-        link, modes = self.link, self.modes
         if self.armed:
             raise FlightError(
                 "--takeoff needs a disarmed vehicle on the ground; it is armed "
@@ -510,77 +512,18 @@ class FlightController:
             )
         alt = self.cfg.altitude_m
         wall_start = self.wall()
-        if modes.autopilot is Autopilot.ARDUPILOT:
-            self.expected_mode = modes.offboard
-            link.set_mode(modes.offboard)
-            link.checked(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, what="arm")
-            link.checked(
-                mavlink.MAV_CMD_NAV_TAKEOFF,
-                0,
-                0,
-                0,
-                0,
-                0,
-                0,
-                alt,
-                what=f"takeoff to {alt:g} m",
-                tries=1,
-            )
-        else:
-            self._px4_takeoff(alt)
+        self.autopilot.takeoff(self, alt)
         self.event("takeoff", f"climbing to {alt:g} m")
         timeout = self.cfg.takeoff_timeout_s or alt / 1.0 + 30.0
         self._pump_until(self._airborne, timeout, f"climbing to {alt:g} m")
-        if modes.autopilot is Autopilot.PX4:
-            self._px4_enter_offboard()
+        self.autopilot.enter_velocity_mode(self)
         self.track_t0 = self.airborne_t
+        self.hold_alt_m = alt
         self.takeoff_wall_s = self.wall() - wall_start
         self.event(
             "airborne",
             f"at {self.estimate.fix.rel_alt_m:.1f} m in {self.takeoff_wall_s:.2f} s wall",
         )
-
-    def _px4_takeoff(self, alt: float) -> None:
-        """PX4: MIS_TAKEOFF_ALT then NAV_TAKEOFF with NaN altitude (MAVSDK's way); if the
-        parameter is unknown, NAV_TAKEOFF with the AMSL altitude PX4 expects in param7."""
-        link = self.link
-        link.checked(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, what="arm")
-        try:
-            echoed = link.param_set("MIS_TAKEOFF_ALT", alt, timeout_s=1.0)
-        except Exception:
-            echoed = None
-        if echoed is not None and abs(echoed - alt) < 0.01:
-            p7 = math.nan
-        else:
-            home_alt = self.home_msg.altitude * 1e-3 if self.home_msg is not None else 0.0
-            p7 = home_alt + alt
-        nan = math.nan
-        link.checked(
-            mavlink.MAV_CMD_NAV_TAKEOFF,
-            nan,
-            0,
-            0,
-            nan,
-            nan,
-            nan,
-            p7,
-            what=f"takeoff to {alt:g} m",
-            tries=1,
-        )
-        # The offboard signal PX4 wants before OFFBOARD: hold setpoints from now on (PX4
-        # ignores them in AUTO.TAKEOFF).
-        self.stream = Setpoint.hold(self.estimate.heading_rad)
-        self.stream_enabled = True
-
-    def _px4_enter_offboard(self) -> None:
-        """OFFBOARD once at altitude; the hold stream runs since the takeoff (PX4 refuses
-        OFFBOARD without it). An ACCEPTED ACK counts as the mode until the next heartbeat
-        says otherwise, so tracking starts at once."""
-        self.expected_mode = self.modes.offboard
-        self.link.set_mode(self.modes.offboard)
-        old = "-" if self.mode is None else self.modes.name(self.mode)
-        self.mode = self.modes.offboard
-        self.event("mode", f"{old} -> {self.modes.name(self.mode)} (ACKed)")
 
     def wait_for_pilot(self) -> None:
         """Without ``--takeoff``: armed, airborne and in GUIDED/OFFBOARD, set by the pilot."""
@@ -589,20 +532,20 @@ class FlightController:
             "waiting",
             f"for the pilot to arm, take off and switch to {self.modes.name(self.modes.offboard)}",
         )
-        px4 = self.modes.autopilot is Autopilot.PX4
+        needs_stream = self.autopilot.needs_stream_before_offboard
 
         def ready() -> bool:
             fix = self.estimate.fix
             flying = fix is not None and (self.landed_state == LANDED_IN_AIR or fix.rel_alt_m > 2.0)
-            if px4 and self.armed and flying and not self.stream_enabled:
+            if needs_stream and self.armed and flying and not self.stream_enabled:
                 # PX4 refuses OFFBOARD unless setpoints already stream.
-                self.stream = Setpoint.hold(self.estimate.heading_rad)
-                self.stream_enabled = True
+                self.stream_hold()
                 self.event("stream", "streaming hold setpoints so the pilot can engage OFFBOARD")
             return self.armed and flying and self.mode == self.modes.offboard
 
         self._pump_until(ready, self.cfg.pilot_timeout_s, "waiting for the pilot")
         self.expected_mode = self.modes.offboard
+        self.hold_alt_m = self.estimate.fix.rel_alt_m
 
     # --- tracking -----------------------------------------------------------------------
 
@@ -622,7 +565,7 @@ class FlightController:
         entries = self.counters.failsafe_entries
         if new is not Failsafe.OK:
             entries[new.value] = entries.get(new.value, 0) + 1
-        hold_heading = self.estimate.heading_rad
+        hold_heading = self._nose()
         if new is Failsafe.OK:
             self.event("failsafe", f"{old.value} cleared: tracking")
             self.stream_enabled = True
@@ -652,6 +595,9 @@ class FlightController:
         last_action = np.zeros(2)
         last_sp: Setpoint | None = None
         self.stream_enabled = True
+        self._hold_stream = False
+        if self.hold_alt_m is None and self.estimate.fix is not None:
+            self.hold_alt_m = self.estimate.fix.rel_alt_m
         while True:
             if self.stop_request is not None:
                 return EXIT_OK, f"interrupted ({self.stop_request})"
@@ -697,9 +643,9 @@ class FlightController:
                 if fs is Failsafe.OK and tgt is not None:
                     obs = observation(uav[None], tgt[None], cfg.scales)
                     action = np.asarray(self.policy.act(obs), dtype=np.float64).reshape(-1)
-                    sp = decide_setpoint(action, uav, self.limits, cfg.safety)
+                    sp = decide_setpoint(action, uav, self.limits, self.safety)
                 elif fs.commanding:
-                    sp = Setpoint.hold(uav[HEADING])
+                    sp = Setpoint.hold(self._nose())
                 else:
                     sp = None
                 if sp is not None and fs.commanding:
@@ -779,34 +725,49 @@ class FlightController:
     # --- ending -------------------------------------------------------------------------
 
     def stop_vehicle(self, reason: str) -> None:
-        """Zero velocity, then LOITER/HOLD (or LAND): the vehicle is left hovering, not
-        braking on GUID_TIMEOUT in GUIDED or failing over from OFFBOARD."""
+        """Zero velocity, then the exit plan's mode (BRAKE on ArduPilot, HOLD on PX4 by
+        default; ``--exit-mode``): the vehicle is left holding position and height, not
+        sinking in LOITER with the stick at minimum, nor failing over from OFFBOARD."""
         if self.mode != self.modes.offboard:
             return  # the pilot (or a failsafe) has it: send nothing
         if self.clock.now() - self.heartbeat_t > self.cfg.failsafe.heartbeat_timeout_s:
             self.event("exit", f"{reason}: vehicle not heard, not commanding it", "WARN")
             return
-        heading = self.estimate.heading_rad if self.estimate is not None else 0.0
-        self.stream = Setpoint.hold(heading)
+        self.stream = Setpoint.hold(self._nose())
         self.stream_enabled = True
         self._send_setpoint(self.stream)
-        t_end = self.clock.now() + 0.2
-        self._pump_until(lambda: self.clock.now() >= t_end, None, "", False, False)
+        self.pump_for(0.2)
         self.stream_enabled = False
-        target = self.modes.land if self.cfg.land_on_exit else self.modes.hold
-        name = self.modes.name(target)
-        self.expected_mode = target
+        plan = self.exit_plan or self.autopilot.exit_mode(self.cfg.exit_mode)
         try:
-            self.link.set_mode(target)
-            self.event("exit", f"{reason}: zero velocity, then {name}")
-            # As MAVSDK does: the heartbeat must show the mode (1 Hz, so within ~1 s).
-            self._pump_until(
-                lambda: self.mode == target, 3.0, f"for the heartbeat to show {name}", False, False
-            )
+            self._enter_exit_mode(reason, plan)
+        except CommandRefused as exc:
+            fallback = getattr(self.autopilot, "fallback_exit", None)
+            if fallback is None or plan.mode is None:
+                self.event("exit", f"{reason}: zero velocity; {plan.name} failed: {exc}", "ERROR")
+                return
+            self.event("exit", f"{plan.name} refused ({exc})", "WARN")
+            self._enter_exit_mode(reason, fallback())
         except FlightError as exc:
             self.event("exit", str(exc), "WARN")
         except LinkError as exc:
-            self.event("exit", f"{reason}: zero velocity; {name} failed: {exc}", "ERROR")
+            self.event("exit", f"{reason}: zero velocity; {plan.name} failed: {exc}", "ERROR")
+
+    def _enter_exit_mode(self, reason: str, plan: ExitPlan) -> None:
+        note = f" ({plan.note})" if plan.note else ""
+        if plan.mode is None:
+            self.ended_in = plan.name
+            self.event("exit", f"{reason}: zero velocity, left in {plan.name}{note}")
+            return
+        target, name = plan.mode, plan.name
+        self.expected_mode = target
+        self.autopilot.set_mode(self, target)
+        self.ended_in = name
+        self.event("exit", f"{reason}: zero velocity, then {name}{note}")
+        # As MAVSDK does: the heartbeat must show the mode (1 Hz, so within ~1 s).
+        self._pump_until(
+            lambda: self.mode == target, 3.0, f"for the heartbeat to show {name}", False, False
+        )
 
     def run(self) -> FlightResult:
         """Prepare, take off (or wait for the pilot), track, stop well; never raises for
@@ -841,6 +802,14 @@ class FlightController:
                 self.stop_vehicle(reason)
             except (FlightError, LinkError, OSError) as exc:  # e.g. the heartbeat lost meanwhile
                 self.event("exit", f"could not stop the vehicle: {exc}", "ERROR")
+        try:
+            self.autopilot.restore(self)
+        except (LinkError, OSError) as exc:
+            self.event("params", f"could not restore parameters: {exc}", "ERROR")
+        now = self.clock.now()
+        telemetry: dict[str, Any] = dict(self.rates.summary(now))
+        if self.tracked_s > 0:
+            telemetry["tracking_gpi_hz"] = round(self.tracking_gpi / self.tracked_s, 3)
         self.event("end", reason, "INFO" if code == EXIT_OK else "WARN")
         return FlightResult(
             exit_code=code,
@@ -867,4 +836,7 @@ class FlightController:
             decision_latency_ms=self.result_latency,
             decision_due_latency_ms=self.result_decision_due,
             decision_sends=self.result_decision_sends,
+            telemetry=telemetry,
+            exit_mode=self.ended_in,
+            vehicle_speed_cap_m_s=self.autopilot.speed_cap_m_s,
         )

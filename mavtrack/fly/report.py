@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from mavtrack.fly.loop import FlightResult, Status
+from mavtrack.fly.flight import FlightResult, Status
 from mavtrack.metrics import episode_metrics, json_safe, summarize
 
 
@@ -51,6 +51,9 @@ def flight_dict(result: FlightResult, capture_radius_m: float = 100.0) -> dict[s
             "missed_stream_slots": c.missed_stream_slots,
             "max_setpoint_gap_s": round(c.max_setpoint_gap_s, 3),
             "failsafe_entries": c.failsafe_entries,
+            "exit_mode": result.exit_mode,
+            "vehicle_speed_cap_m_s": result.vehicle_speed_cap_m_s,
+            "telemetry": result.telemetry,
             "decision_compute_ms": {
                 "p50": percentile(result.decision_latency_ms, 50),
                 "p99": percentile(result.decision_latency_ms, 99),
@@ -63,6 +66,7 @@ def flight_dict(result: FlightResult, capture_radius_m: float = 100.0) -> dict[s
             "link": result.link,
             "events": [e.as_dict() for e in result.events],
             "distances": [round(d, 3) for d in result.distances],
+            "uav": [[round(v, 4) for v in u] for u in result.uav],  # [x, y, heading, speed]
         }
     )
 
