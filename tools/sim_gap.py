@@ -232,6 +232,20 @@ def markdown_tables(rows: list[dict]) -> str:
                 cells.append("-" if val is None else fmt.format(val))
             out.append(f"| {p} | {t} | " + " | ".join(cells) + " |")
         out.append("")
+    out += ["Policy - pursuit, return, per task (same seeds; *: loses more than pursuit):", "",
+            "| policy | task | " + " | ".join(names[v] for v in VARIANTS) + " |",
+            "|---|---|" + "---:|" * len(VARIANTS)]  # fmt: skip
+    for p, t in sorted({(k[0], k[1]) for k in s if k[0] != "pursuit"}):
+        cells = []
+        for m, a in VARIANTS:
+            c, b = s.get((p, t, m, a)), s.get(("pursuit", t, m, a))
+            if c is None or b is None or c["return"] is None or b["return"] is None:
+                cells.append("-")
+                continue
+            d = c["return"] - b["return"]
+            cells.append(f"{d:+.1f}{'*' if d < 0 else ''}")
+        out.append(f"| {p} | {t} | " + " | ".join(cells) + " |")
+    out.append("")
     pv = paired_vs_pursuit(rows)
     out += ["Policy - pursuit, return, paired over the tasks (mean ± s.e., n):", "",
             "| policy | " + " | ".join(names[v] for v in VARIANTS) + " |",
