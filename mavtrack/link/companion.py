@@ -234,6 +234,12 @@ class CompanionLink(MavClient):
         """:meth:`MavClient.send_velocity`, noted for the following check
         (:meth:`_watch_following`)."""
         super().send_velocity(north_m_s, east_m_s, *args, **kw)
+        self.note_setpoint(north_m_s, east_m_s)
+
+    def note_setpoint(self, north_m_s: float, east_m_s: float) -> None:
+        """Record a horizontal velocity setpoint just sent, however it was encoded (the
+        autopilot drivers send their own SET_POSITION_TARGET_LOCAL_NED), for
+        :meth:`_watch_following`."""
         self._commanded = (math.hypot(north_m_s, east_m_s), time.monotonic())
 
     def _watch_following(self, _conn: object, msg: Message) -> None:

@@ -181,6 +181,7 @@ class Autopilot:
             mavlink.MAV_FRAME_LOCAL_NED, MASK_VELOCITY_YAW, 0.0, 0.0, 0.0,
             sp.vn, sp.ve, self.climb_rate(ctl), 0.0, 0.0, 0.0, sp.yaw, 0.0,
         )  # fmt: skip
+        link.note_setpoint(sp.vn, sp.ve)
 
     def climb_rate(self, ctl: FlightController) -> float:
         """The setpoint's vz (NED, m/s): 0, the vehicle holds its height."""
