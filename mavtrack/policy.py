@@ -121,16 +121,48 @@ def default_policies(folder: Path | None = None) -> tuple[str, dict[str, str]]:
     return default, dict(tasks)
 
 
-def default_policy(task: str | None, folder: Path | None = None) -> str:
+def firmware_overrides(folder: Path | None = None) -> dict[str, dict[str, str]]:
+    """``defaults.toml``'s ``[firmware.AUTOPILOT]`` tables: per autopilot, the tasks where
+    ``--policy auto`` flies another policy on the firmware vehicle model (``mavtrack fly
+    --sim``, the default model) than ``[tasks]`` names for the env; ``{}`` without any."""
+    import tomllib
+
+    path = (policies_dir() if folder is None else folder) / DEFAULTS_FILE
+    if not path.is_file():
+        return {}
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8")).get("firmware", {})
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read the default policies: {exc}") from None
+    if not isinstance(data, dict) or not all(
+        isinstance(t, dict) and all(isinstance(v, str) for v in t.values())
+        for t in data.values()
+    ):
+        raise ValueError(f"{path}: want [firmware.AUTOPILOT] tables of TASK = NAME")
+    return {autopilot: dict(table) for autopilot, table in data.items()}
+
+
+def default_policy(
+    task: str | None, folder: Path | None = None, firmware: str | None = None
+) -> str:
     """The policy ``--policy auto`` flies on ``task`` (a task name; None: unknown, as on a
     real vehicle): the ``[tasks]`` entry of ``defaults.toml`` in the shipped-policies
-    folder, else its ``default``, else ``pursuit``.
+    folder, else its ``default``, else ``pursuit``. ``firmware`` (an autopilot, for a
+    ``mavtrack fly --sim`` flight on the firmware vehicle model) applies that autopilot's
+    ``[firmware.AUTOPILOT]`` overrides first.
 
-    A learned policy is listed there only for the tasks where it beats pursuit on held-out
-    evaluation seeds (its ``.md`` beside it gives the table).
+    A learned policy is listed there only for the tasks where it beats pursuit on
+    validation seeds (``tools/choose_defaults.py``), and on the firmware model only where
+    it does not lose more than pursuit there (``tools/sim_gap.py``).
     """
     default, tasks = default_policies(folder)
-    name = tasks.get(task) if task is not None else None
+    if task is None:
+        return default
+    if firmware is not None:
+        name = firmware_overrides(folder).get(firmware, {}).get(task)
+        if name is not None:
+            return name
+    name = tasks.get(task)
     return name if name is not None else default
 
 

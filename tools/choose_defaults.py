@@ -11,6 +11,12 @@ from pursuit is above zero, and then the candidate with the largest mean differe
 everything else, and a real vehicle, gets pursuit. ``--write`` writes the file with this
 evidence as comments (n, mean difference, 95 % CI, seeds below pursuit); the test block
 is reported afterwards by ``tools/report_test.py``.
+
+``--firmware-gap FILE`` (the JSON lines of ``tools/sim_gap.py --out``, flown on validation
+seeds) adds the firmware vehicle model: per autopilot, a task whose env pick loses more
+than pursuit there (its mean return over the paired firmware flights below pursuit's) gets
+pursuit in a ``[firmware.AUTOPILOT]`` table, which ``mavtrack fly --sim`` (firmware model)
+applies before ``[tasks]``.
 """
 
 from __future__ import annotations
@@ -50,6 +56,39 @@ def choose(
     return out
 
 
+def firmware_gap(path: Path) -> dict[tuple[str, str, str], list[float]]:
+    """(policy, task, autopilot) -> per-seed return minus pursuit's, firmware model, from
+    ``tools/sim_gap.py``'s flights (clean flights only, paired by seed; validation seeds
+    only: a flight on another seed is refused)."""
+    flights: dict[tuple[str, str, str, int], float] = {}
+    for line in path.read_text(encoding="utf-8").splitlines():
+        row = json.loads(line) if line.strip() else None
+        if not row or row.get("model") != "firmware" or row.get("exit_code") != 0:
+            continue
+        check_validation_seeds(int(row["seed"]), 1, "firmware-gap seed")
+        key = (row["policy"], row["task"], row["autopilot"], int(row["seed"]))
+        flights[key] = float(row["return"])
+    out: dict[tuple[str, str, str], list[float]] = {}
+    for (policy, task, autopilot, seed), ret in sorted(flights.items()):
+        base = flights.get(("pursuit", task, autopilot, seed))
+        if policy != "pursuit" and base is not None:
+            out.setdefault((policy, task, autopilot), []).append(ret - base)
+    return out
+
+
+def firmware_overrides(
+    result: dict[str, dict], gap: dict[tuple[str, str, str], list[float]]
+) -> dict[str, dict[str, str]]:
+    """Per autopilot: the tasks whose env pick loses to pursuit on the firmware model."""
+    out: dict[str, dict[str, str]] = {}
+    for autopilot in sorted({k[2] for k in gap}):
+        for task, r in result.items():
+            d = gap.get((r["pick"], task, autopilot))
+            if r["pick"] != "pursuit" and d and float(np.mean(d)) < 0:
+                out.setdefault(autopilot, {})[task] = "pursuit"
+    return out
+
+
 def _line(task: str, c: str, r: dict) -> str:
     lo, hi = r["ci"] if r["ci"] is not None else (float("nan"), float("nan"))
     return (
@@ -58,7 +97,13 @@ def _line(task: str, c: str, r: dict) -> str:
     )
 
 
-def render(result: dict[str, dict], seeds: list[int], commit: str | None) -> str:
+def render(
+    result: dict[str, dict],
+    seeds: list[int],
+    commit: str | None,
+    gap: dict[tuple[str, str, str], list[float]] | None = None,
+    gap_file: str | None = None,
+) -> str:
     """``defaults.toml`` with the evidence as comments."""
     n = len(seeds)
     lines = [
@@ -83,6 +128,20 @@ def render(result: dict[str, dict], seeds: list[int], commit: str | None) -> str
             lines.append(
                 f'{task} = "{r["pick"]}"'.ljust(32) + f"# {row['mean']:+.1f} [{lo:+.1f}, {hi:+.1f}]"
             )
+    if gap:
+        lines += [
+            "",
+            "# The firmware vehicle model (`mavtrack fly --sim`, its default): where the pick",
+            "# above loses more than pursuit there, pursuit flies. Evidence: `tools/sim_gap.py`",
+            f"# flights ({gap_file}), return minus pursuit's per validation seed:",
+        ]
+        for (policy, task, autopilot), d in sorted(gap.items()):
+            if result.get(task, {}).get("pick") == policy:
+                cells = ", ".join(f"{x:+.1f}" for x in d)
+                lines.append(f"#   {task} {policy} {autopilot}: {cells} (n = {len(d)})")
+        for autopilot, table in firmware_overrides(result, gap).items():
+            lines += ["", f"[firmware.{autopilot}]"]
+            lines += [f'{task} = "{name}"' for task, name in table.items()]
     return "\n".join(lines) + "\n"
 
 
@@ -91,6 +150,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=40, help="paired seeds per task (default 40)")
     ap.add_argument("--task", action="append", help="repeatable (default: the 8 test tasks)")
     ap.add_argument("--write", metavar="PATH", help="write the defaults file here")
+    ap.add_argument(
+        "--firmware-gap", metavar="JSONL", help="tools/sim_gap.py flights on validation seeds"
+    )
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     if args.episodes < 2:
@@ -104,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
     commit = source_commit()  # before the run: the code that measured
     result = choose(tasks, seeds)
     short = None if commit is None else commit[:7] + ("-dirty" if "dirty" in commit else "")
-    text = render(result, seeds, short)
+    gap = firmware_gap(Path(args.firmware_gap)) if args.firmware_gap else None
+    text = render(result, seeds, short, gap, Path(args.firmware_gap).name if gap else None)
     if args.write:
         Path(args.write).write_text(text, encoding="utf-8")
     if args.json:

@@ -574,7 +574,8 @@ def _run(args: argparse.Namespace) -> int:
         # unknown: pursuit with the paper's limits
         task = resolve_task(args.task) if args.sim else None
         if args.policy == AUTO:
-            args.policy = default_policy(task.name if task is not None else None)
+            firmware = args.autopilot if args.sim and args.vehicle_model == "firmware" else None
+            args.policy = default_policy(task.name if task is not None else None, None, firmware)
         policy = load_policy(args.policy, task=task)
     except (ValueError, OSError) as exc:
         raise CLIError(str(exc)) from None
