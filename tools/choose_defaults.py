@@ -108,7 +108,9 @@ def render(
     n = len(seeds)
     lines = [
         "# What `--policy auto` (the default of `mavtrack eval` and `mavtrack fly`) flies on each",
-        "# task. Written by `python tools/choose_defaults.py --write policies/defaults.toml`",
+        "# task. Written by `python tools/choose_defaults.py"
+        + (f" --firmware-gap {gap_file}" if gap_file else "")
+        + " --write policies/defaults.toml`",
         f"# (commit {commit or 'unknown'}), chosen on validation seeds {seeds[0]} … {seeds[-1]}",
         f"# (n = {n} paired episodes per task; sim/seeds.py), never on the sealed test block.",
         "# Rule: a learned policy flies only where the lower end of the 95 % CI of its mean",
@@ -167,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
     result = choose(tasks, seeds)
     short = None if commit is None else commit[:7] + ("-dirty" if "dirty" in commit else "")
     gap = firmware_gap(Path(args.firmware_gap)) if args.firmware_gap else None
-    text = render(result, seeds, short, gap, Path(args.firmware_gap).name if gap else None)
+    text = render(result, seeds, short, gap, args.firmware_gap if gap else None)
     if args.write:
         Path(args.write).write_text(text, encoding="utf-8")
     if args.json:
