@@ -217,17 +217,18 @@ def fly_row(policy_name: str, speedup: float, duration_s: float, args: argparse.
             link.connect(20.0)
             ctl = FlightController(link, config, policy)
             sent: list[Sent] = []
-            send_velocity = link.send_velocity
+            driver = ctl.autopilot
+            send_setpoint = driver.send_setpoint  # every setpoint goes through the driver
 
-            def probed_send(vn: float, ve: float, **kw: Any) -> None:
+            def probed_send(c: Any, sp: Any, time_boot_ms: int) -> None:
                 before = time.monotonic()
-                send_velocity(vn, ve, **kw)
+                send_setpoint(c, sp, time_boot_ms)
                 after = time.monotonic()
-                sent.append(Sent(before, after, kw.get("time_boot_ms", 0) * 1e-3,
-                                 float(np.float32(vn)), float(np.float32(ve)),
+                sent.append(Sent(before, after, time_boot_ms * 1e-3,
+                                 float(np.float32(sp.vn)), float(np.float32(sp.ve)),
                                  tracking=ctl.phase == "tracking"))  # fmt: skip
 
-            link.send_velocity = probed_send
+            driver.send_setpoint = probed_send
             cpu0, wall0 = time.process_time(), time.monotonic()
             child_cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
             result = ctl.run()
