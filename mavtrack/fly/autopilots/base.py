@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, ClassVar
 
@@ -44,7 +45,7 @@ class ExitPlan:
     note: str = ""
 
 
-class Autopilot:
+class Autopilot(ABC):
     """One firmware family, as the controller commands it (module docstring)."""
 
     family: ClassVar[str]
@@ -163,14 +164,16 @@ class Autopilot:
 
     def check_parameters(self, ctl: FlightController) -> None:
         """Read the parameters that bound what the controller may command."""
+        return None  # a hook: nothing to do unless an autopilot needs it
 
+    @abstractmethod
     def takeoff(self, ctl: FlightController, alt_m: float) -> None:
         """Mode, arm and the climb command (the loop then waits for the altitude)."""
-        raise NotImplementedError
 
     def enter_velocity_mode(self, ctl: FlightController) -> None:
         """After the climb: hand over to velocity control (nothing where the takeoff
         already happens in it)."""
+        return None  # a hook: nothing to do unless an autopilot needs it
 
     def send_setpoint(self, ctl: FlightController, sp: Setpoint, time_boot_ms: int) -> None:
         """One velocity + yaw setpoint: SET_POSITION_TARGET_LOCAL_NED, LOCAL_NED, mask
@@ -187,13 +190,14 @@ class Autopilot:
         """The setpoint's vz (NED, m/s): 0, the vehicle holds its height."""
         return 0.0
 
+    @abstractmethod
     def exit_mode(self, choice: str) -> ExitPlan:
         """The :class:`ExitPlan` for an ``--exit-mode`` choice; ValueError if this family
         cannot end that way."""
-        raise NotImplementedError
 
     def restore(self, ctl: FlightController) -> None:
         """Put back the parameters the flight changed."""
+        return None  # a hook: nothing to do unless an autopilot needs it
 
 
 def finite_or(value: float | None, default: float) -> float:
