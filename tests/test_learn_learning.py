@@ -25,6 +25,10 @@ pytestmark = pytest.mark.timeout(1200)  # a hang guard only: the budgets are epi
 STEPS = 100
 SEEDS = 3
 HIDDEN = (128, 128)
+BF16 = False
+"""bf16 off in every run: the margins were measured in fp32, which every CPU runs natively
+(bf16, the default on AMX machines, is another float realisation; tools/bench_train.py
+--sections bf16 compares the two)."""
 EVAL = dict(episodes=10, seed=500, steps=STEPS)
 
 
@@ -37,7 +41,7 @@ def test_td3_beats_random_on_a_short_task(tmp_path: Path) -> None:
         seed=0,
         out=str(tmp_path / "td3"),
         checkpoint_every=100,
-        agent=dict(learning_starts=200, hidden=HIDDEN),
+        agent=dict(learning_starts=200, hidden=HIDDEN, bf16=BF16),
     )
     Trainer(cfg).run()
     trained = evaluate(policy_from_file(tmp_path / "td3" / "policy.pt"), "train-1", **EVAL)
@@ -82,7 +86,7 @@ def test_fine_tune_from_meta_checkpoint_starts_better(tmp_path: Path) -> None:
         out=str(tmp_path / "meta"),
         checkpoint_every=100,
         # the per-episode reset reading (docs/algorithm.md): steadier at this tiny scale
-        agent=dict(learning_starts=200, reset="episode", hidden=HIDDEN),
+        agent=dict(learning_starts=200, reset="episode", hidden=HIDDEN, bf16=BF16),
     )
     ckpt = Trainer(meta).run()
     task = tmp_path / "related.toml"
@@ -98,7 +102,7 @@ def test_fine_tune_from_meta_checkpoint_starts_better(tmp_path: Path) -> None:
             num_seeds=SEEDS,
             out=str(tmp_path / f"ft-{name}"),
             init=init,
-            agent=dict(learning_starts=0, hidden=HIDDEN),
+            agent=dict(learning_starts=0, hidden=HIDDEN, bf16=BF16),
         )
         Trainer(cfg).run()
         with (tmp_path / f"ft-{name}" / "metrics.csv").open(newline="") as f:
