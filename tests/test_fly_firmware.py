@@ -53,7 +53,14 @@ def flight():
 def alt_after(fl: Flight, seconds: float) -> tuple[float, float]:
     """(vehicle time, relative altitude) ``seconds`` of vehicle time from now."""
     t_end = fl.proxy.stamp_s + seconds
-    fl.proxy.wait_vehicle_time(t_end, timeout=seconds / fl.speedup * 4 + 10)
+    timeout = seconds / fl.speedup * 4 + 10
+    fl.proxy.wait_vehicle_time(t_end, timeout=timeout)
+    # stamp_s follows every stamped message (ATTITUDE too): wait for a position fix as
+    # late, or the last fix may be up to one telemetry period (0.1 s) short of t_end.
+    deadline = time.monotonic() + timeout
+    while fl.proxy.fixes[-1].stamp_s < t_end:
+        assert time.monotonic() < deadline, "no position fix reached the vehicle time"
+        time.sleep(0.005)
     last = fl.proxy.fixes[-1]
     return last.stamp_s, last.rel_alt_m
 
