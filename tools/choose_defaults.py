@@ -57,23 +57,19 @@ def choose(
 
 
 def firmware_gap(path: Path) -> dict[tuple[str, str, str], list[float]]:
-    """(policy, task, autopilot) -> per-seed return minus pursuit's, firmware model, from
-    ``tools/sim_gap.py``'s flights (clean flights only, paired by seed; validation seeds
-    only: a flight on another seed is refused)."""
-    flights: dict[tuple[str, str, str, int], float] = {}
-    for line in path.read_text(encoding="utf-8").splitlines():
-        row = json.loads(line) if line.strip() else None
-        if not row or row.get("model") != "firmware" or row.get("exit_code") != 0:
-            continue
-        check_validation_seeds(int(row["seed"]), 1, "firmware-gap seed")
-        key = (row["policy"], row["task"], row["autopilot"], int(row["seed"]))
-        flights[key] = float(row["return"])
-    out: dict[tuple[str, str, str], list[float]] = {}
-    for (policy, task, autopilot, seed), ret in sorted(flights.items()):
-        base = flights.get(("pursuit", task, autopilot, seed))
-        if policy != "pursuit" and base is not None:
-            out.setdefault((policy, task, autopilot), []).append(ret - base)
-    return out
+    """(policy, task, autopilot) -> per-seed return minus pursuit's on the firmware model,
+    from ``tools/sim_gap.py``'s flights, paired and filtered by its own rule
+    (:func:`sim_gap.pursuit_differences`: clean flights only). Validation seeds only: a
+    flight on another seed is refused."""
+    from sim_gap import pursuit_differences  # tools/, beside this script
+
+    rows = [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line]
+    rows = [r for r in rows if r.get("model") == "firmware"]
+    for r in rows:
+        check_validation_seeds(int(r["seed"]), 1, "firmware-gap seed")
+    return {
+        (p, t, a): d for (p, t, _m, a), d in pursuit_differences(rows, per_task=True).items()
+    }
 
 
 def firmware_overrides(

@@ -43,6 +43,7 @@ sys.path.insert(0, str(ROOT))
 
 from mavtrack.evaluate import evaluate  # noqa: E402
 from mavtrack.policy import load_policy  # noqa: E402
+from mavtrack.stats import describe  # noqa: E402
 from sim.seeds import EVAL_SEED_START  # noqa: E402
 from sim.tasks import TEST_TASKS  # noqa: E402
 
@@ -149,22 +150,37 @@ def summarize(rows: list[dict]) -> dict:
     }
 
 
+def pursuit_differences(rows: list[dict], per_task: bool = False) -> dict[tuple, list[float]]:
+    """(policy, model, autopilot) -> per-flight return minus pursuit's on the same task and
+    seed, over the flights that count (:func:`complete`); with ``per_task``, keyed
+    (policy, task, model, autopilot) instead. The one pairing both this report and
+    ``tools/choose_defaults.py --firmware-gap`` use."""
+    by = {(r["policy"], r["task"], r["model"], r["autopilot"], r["seed"]): r["return"]
+          for r in rows if complete(r) and r.get("return") is not None}  # fmt: skip
+    groups: dict[tuple, list[float]] = defaultdict(list)
+    for (p, t, m, a, s), ret in sorted(by.items()):
+        base = by.get(("pursuit", t, m, a, s))
+        if p != "pursuit" and base is not None:
+            groups[(p, t, m, a) if per_task else (p, m, a)].append(ret - base)
+    return dict(groups)
+
+
 def paired_vs_pursuit(rows: list[dict]) -> dict:
     """(policy, variant) -> mean (policy - pursuit) return over every task and seed, its
     standard error and n: who loses more than pursuit where."""
-    by = {(r["policy"], r["task"], r["model"], r["autopilot"], r["seed"]): r["return"]
-          for r in rows if complete(r) and r.get("return") is not None}  # fmt: skip
     out: dict[tuple, dict] = {}
-    groups: dict[tuple, list[float]] = defaultdict(list)
-    for (p, t, m, a, s), ret in by.items():
-        base = by.get(("pursuit", t, m, a, s))
-        if p != "pursuit" and base is not None:
-            groups[(p, m, a)].append(ret - base)
-    for k, d in groups.items():
-        arr = np.asarray(d)
-        se = float(arr.std(ddof=1) / np.sqrt(len(arr))) if len(arr) > 1 else None
-        out[k] = {"diff": float(arr.mean()), "stderr": se, "n": len(arr)}
+    for k, d in pursuit_differences(rows).items():
+        st = describe(d)
+        out[k] = {"diff": st["mean"], "stderr": st["se"], "n": st["n"]}
     return out
+
+
+def _diff_cell(c: dict | None, n_fmt: str) -> str:
+    """``+d ± se (n)`` of a :func:`paired_vs_pursuit` entry, ``-`` without one."""
+    if c is None:
+        return "-"
+    se = "" if c["stderr"] is None else f" ± {c['stderr']:.1f}"
+    return f"{c['diff']:+.1f}{se} " + n_fmt.format(c["n"])
 
 
 VARIANTS = [("env", "-"), *[(m, a) for a in AUTOPILOTS for m in MODELS]]
@@ -203,12 +219,7 @@ def print_tables(rows: list[dict], console) -> None:
         tab.add_column(names[v], justify="right")
     pv = paired_vs_pursuit(rows)
     for p in sorted({k[0] for k in pv}):
-        cells = []
-        for m, a in VARIANTS:
-            c = pv.get((p, m, a))
-            se = "" if c is None or c["stderr"] is None else f" ± {c['stderr']:.1f}"
-            cells.append("-" if c is None else f"{c['diff']:+.1f}{se} (n {c['n']})")
-        tab.add_row(p, *cells)
+        tab.add_row(p, *(_diff_cell(pv.get((p, m, a)), "(n {})") for m, a in VARIANTS))
     console.print(tab)
 
 
@@ -251,11 +262,7 @@ def markdown_tables(rows: list[dict]) -> str:
             "| policy | " + " | ".join(names[v] for v in VARIANTS) + " |",
             "|---|" + "---:|" * len(VARIANTS)]  # fmt: skip
     for p in sorted({k[0] for k in pv}):
-        cells = []
-        for m, a in VARIANTS:
-            c = pv.get((p, m, a))
-            se = "" if c is None or c["stderr"] is None else f" ± {c['stderr']:.1f}"
-            cells.append("-" if c is None else f"{c['diff']:+.1f}{se} ({c['n']})")
+        cells = [_diff_cell(pv.get((p, m, a)), "({})") for m, a in VARIANTS]
         out.append(f"| {p} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
