@@ -28,10 +28,9 @@ def test_bf16_is_chosen_only_where_amx_bf16_is_found(monkeypatch, cpu, bf16) -> 
 
 def test_one_thread_for_a_single_agent_every_free_core_for_stacked_ones() -> None:
     cores = machine.usable_cores()
-    for bf16 in (False, True):
-        assert machine.pick_threads(1, bf16, free=float(cores)) == 1
-        assert machine.pick_threads(5, bf16, free=float(cores)) == cores
-        assert machine.pick_threads(5, bf16, free=0.5) == 1  # a busy machine: one thread
+    assert machine.pick_threads(1, free=float(cores)) == 1
+    assert machine.pick_threads(5, free=float(cores)) == cores
+    assert machine.pick_threads(5, free=0.5) == 1  # a busy machine: one thread
 
 
 def test_ci_prints_the_machine_and_its_numerics() -> None:

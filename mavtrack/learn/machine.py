@@ -65,7 +65,7 @@ def free_cores() -> float:
     return max(0.0, usable_cores() - load)
 
 
-def pick_threads(members: int, bf16: bool, free: float | None = None) -> int:
+def pick_threads(members: int, free: float | None = None) -> int:
     """torch intra-op threads for an update of ``members`` stacked agents.
 
     One thread for a single agent, in bf16 or fp32 (docs/performance.md): its 256-row
@@ -73,10 +73,9 @@ def pick_threads(members: int, bf16: bool, free: float | None = None) -> int:
     thread, 100 at two, for 1.6 times the CPU), and a second thread that waits on a busy
     core collapses the run (the same CPU under load: 85 s at one thread, 155 s at two, for
     ``mavtrack train --algo td3 --episodes 20``). Stacked agents take every free core,
-    rounded down, and one whenever less than a second core is free. ``bf16`` is kept for
-    callers; the rule no longer depends on it. ``free`` defaults to :func:`free_cores` now.
+    rounded down, and one whenever less than a second core is free. The dtype does not
+    enter the rule. ``free`` defaults to :func:`free_cores` now.
     """
-    del bf16
     if members == 1:
         return 1
     free = free_cores() if free is None else free
@@ -91,8 +90,8 @@ def describe() -> dict[str, object]:
         "flags": [f for f in VECTOR_FLAGS if f in flags],
         "cores": usable_cores(),
         "numerics": "bf16 (AMX-BF16 found)" if has_amx_bf16() else "fp32 (no AMX-BF16)",
-        "threads_single_agent": pick_threads(1, has_amx_bf16(), float(usable_cores())),
-        "threads_five_stacked": pick_threads(5, has_amx_bf16(), float(usable_cores())),
+        "threads_single_agent": pick_threads(1, float(usable_cores())),
+        "threads_five_stacked": pick_threads(5, float(usable_cores())),
     }
     try:
         import numpy as np

@@ -138,8 +138,7 @@ class Trainer:
             reward_params=RewardParams(band_mode=c.band_mode),
         )
         self.free_cores = free_cores()
-        bf16 = bool(self.agent_config.bf16)
-        self.threads = c.threads or pick_threads(self.n_tasks, bf16, self.free_cores)
+        self.threads = c.threads or pick_threads(self.n_tasks, self.free_cores)
         self.episodes_done = 0
         self.env_steps = 0
         self.wall_time_s = 0.0
