@@ -166,7 +166,7 @@ def test_multi_task_td3_learns_at_a_small_scale(tmp_path) -> None:
         algo="mt-td3", tasks=("train-1", "train-2"), episodes=30, max_steps=100, seed=0,
         out=str(out), checkpoint_every=100, threads=1,
         agent=dict(learning_starts=200, hidden=(64, 64), batch_size=64, actor_lr=1e-3,
-                   critic_lr=1e-3),
+                   critic_lr=1e-3, bf16=False),  # fp32, as measured, on every CPU
     )  # fmt: skip
     Trainer(cfg).run()
     pol = policy_from_file(out / "policy.pt")
