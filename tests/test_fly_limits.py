@@ -66,7 +66,9 @@ def test_the_vehicle_holds_at_the_fence(flight):
     pass at all), and the controller reports its holds."""
     radius = 400.0
     fl = flight()
-    fl.start_fly(*COMMON, "--steps", "35", "--fence-radius", f"{radius:g}")
+    # 50 steps (397-398 m in three runs): the firmware model accelerates at WPNAV_ACCEL,
+    # and at 35 steps one CI run reached only 339 m
+    fl.start_fly(*COMMON, "--steps", "50", "--fence-radius", f"{radius:g}")
     code, out, err = fl.wait_fly()
     sim = fl.stop_sim()
     assert code == 0, (err, out.get("flights"))
