@@ -9,6 +9,7 @@ Stateful policies (the pursuit baseline) reset at each episode start.
 from __future__ import annotations
 
 import os
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
@@ -68,12 +69,16 @@ POLICIES_ENV = "MAVTRACK_POLICIES"
 
 
 def policies_dir() -> Path:
-    """The folder of shipped policies: ``$MAVTRACK_POLICIES``, else ``policies/`` at the top
-    of the source tree (beside the ``mavtrack`` package, as in an editable install)."""
+    """The folder of shipped policies: ``$MAVTRACK_POLICIES``; else ``policies/`` at the top
+    of the source tree (beside the ``mavtrack`` package: a checkout or an editable install);
+    else ``<sys.prefix>/share/mavtrack/policies``, where a wheel installs them
+    (``pyproject.toml``'s ``data-files``)."""
     env = os.environ.get(POLICIES_ENV)
     if env:
         return Path(env)
-    return Path(__file__).resolve().parent.parent / "policies"
+    source = Path(__file__).resolve().parent.parent / "policies"
+    installed = Path(sys.prefix) / "share" / "mavtrack" / "policies"
+    return installed if not source.is_dir() and installed.is_dir() else source
 
 
 def shipped_policies(folder: Path | None = None) -> dict[str, Path]:

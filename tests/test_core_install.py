@@ -5,8 +5,9 @@ saves bootstrapping a pip) gets ``pip install`` of a copy of the project (its wh
 by this environment's setuptools where it can, saving pip's build venv), no extras, with
 the core dependencies (and theirs) pinned to the versions this environment runs, so pip
 finds them in its cache or the index and resolves nothing new. There torch, gymnasium and
-rerun-sdk are not installed; ``mavtrack fly --sim --policy policies/residual-es.npz
---steps 50`` flies (the sim child too is the core install), and ``mavtrack train`` and
+rerun-sdk are not installed; the shipped policies come with the wheel
+(``<venv>/share/mavtrack/policies``), ``mavtrack fly --sim --policy residual-es --steps
+50`` flies (the sim child too is the core install), and ``mavtrack train`` and
 ``fly --record`` say in one line which extra they need. The venv's installed size is
 printed (docs/fly.md quotes a plain ``pip install``, pip and bytecode included).
 
@@ -39,10 +40,13 @@ ABSENT_DISTS = ("torch", "gymnasium", "rerun-sdk", "matplotlib", "ray")
 
 CHECK = """
 import importlib.metadata as md, importlib.util as u, json, sys, mavtrack
+from mavtrack.policy import policies_dir, shipped_policies
 print(json.dumps({
     "modules": [m for m in sys.argv[1:] if u.find_spec(m) is not None],
     "dists": sorted(d.metadata["Name"].lower() for d in md.distributions()),
     "mavtrack": mavtrack.__file__,
+    "policies": str(policies_dir()),
+    "shipped": sorted(shipped_policies()),
 }))
 """
 
@@ -90,7 +94,7 @@ def _pins(path: Path) -> Path:
 def _copy_project(dest: Path) -> Path:
     """What the wheel is built from (pip builds a local folder in place: not the repo)."""
     ignore = shutil.ignore_patterns("__pycache__", "*.egg-info", "*.pyc")
-    for name in ("mavtrack", "sim"):
+    for name in ("mavtrack", "sim", "policies"):
         shutil.copytree(REPO / name, dest / name, ignore=ignore)
     for name in ("pyproject.toml", "README.md"):
         shutil.copy2(REPO / name, dest / name)
@@ -143,9 +147,8 @@ def test_the_core_install_flies_without_torch_gymnasium_or_rerun(tmp_path, capsy
     assert install.returncode == 0, install.stdout[-3000:] + install.stderr[-3000:]
     t_install = time.monotonic() - t0
 
-    where = tmp_path / "companion"  # the cwd: a flight needs only its policy file
-    (where / "policies").mkdir(parents=True)
-    shutil.copy2(REPO / "policies" / "residual-es.npz", where / "policies")
+    where = tmp_path / "companion"  # an empty cwd: the shipped policies come with the wheel
+    where.mkdir()
     check = subprocess.run(
         [str(python), "-c", CHECK, *ABSENT_MODULES],
         capture_output=True,
@@ -159,11 +162,13 @@ def test_the_core_install_flies_without_torch_gymnasium_or_rerun(tmp_path, capsy
     assert [d for d in ABSENT_DISTS if d in found["dists"]] == []
     assert {"numpy", "pymavlink", "rich", "mavtrack"} <= set(found["dists"])
     assert Path(found["mavtrack"]).is_relative_to(root)  # the installed copy, not the repo
+    assert Path(found["policies"]).is_relative_to(root), found["policies"]
+    assert found["shipped"] == sorted(p.stem for p in (REPO / "policies").glob("*.npz"))
 
     mavtrack = str(root / "bin" / "mavtrack")
     t0 = time.monotonic()
     fly = subprocess.run(
-        [mavtrack, "fly", "--sim", "--policy", "policies/residual-es.npz", "--steps", "50",
+        [mavtrack, "fly", "--sim", "--policy", "residual-es", "--steps", "50",
          "--json", "-q"],
         capture_output=True, text=True, env=env, cwd=where, timeout=120,
     )  # fmt: skip
