@@ -9,8 +9,9 @@ Sections (``--sections``; default ``e2e,update``):
     ratio to the faster SB3 row of the block.
 
     - ``mavtrack train --algo td3 --task task1 --episodes 20 --seed 0`` at its defaults
-      against ``TD3("MlpPolicy", gym.make("mavtrack/Tracking-v0", task="task1"), <the
-      paper's hyper-parameters>).learn(8000)`` (SB3 2.9; ``--sb3-threads`` picks its
+      and with ``--threads 2`` against ``TD3("MlpPolicy",
+      gym.make("mavtrack/Tracking-v0", task="task1"), <the paper's
+      hyper-parameters>).learn(8000)`` (SB3 2.9; ``--sb3-threads`` picks its
       torch threads, default torch's own choice): 8000 env steps and 7000 updates each
       (``learning_starts`` 1000 for both).
     - ``mavtrack train --algo meta-td3 --episodes K --seed 0`` (5 tasks x K x 400 env
@@ -143,6 +144,10 @@ def e2e_rows(
             (
                 f"mavtrack train --algo td3 --episodes {td3_episodes}",
                 [*ours, *td3, "--out", "{out}"],
+            ),
+            (
+                f"mavtrack train --algo td3 --episodes {td3_episodes} --threads 2",
+                [*ours, *td3, "--threads", "2", "--out", "{out}"],
             ),
         ],
         "meta": [
