@@ -131,7 +131,8 @@ def paired(
 
 
 def welch(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> dict[str, Any]:
-    """Welch's two-sided t-test of mean(a) = mean(b): difference, t, df and p.
+    """Welch's two-sided t-test of mean(a) = mean(b): difference, t, df, p and the
+    difference's 95 % confidence interval (Welch–Satterthwaite df).
 
     Needs n >= 2 in each arm; both variances zero gives t = ±inf (p = 0) or nan (p = 1).
     """
@@ -144,11 +145,13 @@ def welch(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> d
     if se == 0.0:
         return {"diff": diff, "t": math.copysign(math.inf, diff) if diff else math.nan,
                 "df": float(x.size + y.size - 2), "p": 0.0 if diff else 1.0,
-                "n": (int(x.size), int(y.size))}  # fmt: skip
+                "ci": (diff, diff), "n": (int(x.size), int(y.size))}  # fmt: skip
     t = diff / se
     df = (va + vb) ** 2 / (va**2 / (x.size - 1) + vb**2 / (y.size - 1))
     p = 2.0 * (1.0 - t_cdf(abs(t), df))
-    return {"diff": diff, "t": t, "df": df, "p": p, "n": (int(x.size), int(y.size))}
+    half = t_ppf(0.975, df) * se
+    return {"diff": diff, "t": t, "df": df, "p": p, "ci": (diff - half, diff + half),
+            "n": (int(x.size), int(y.size))}  # fmt: skip
 
 
 def fmt_mean_std(values: Sequence[float] | np.ndarray, digits: int = 1) -> str:

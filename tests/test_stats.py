@@ -38,5 +38,8 @@ def test_welch_matches_a_hand_computation():
     assert w["t"] == pytest.approx(t) and w["df"] == pytest.approx(df)
     assert w["p"] == pytest.approx(2 * (1 - t_cdf(t, df)))
     assert 0.02 < w["p"] < 0.06  # df ~ 6.9, t ~ 2.6
+    half = t_ppf(0.975, df) * math.sqrt(va + vb)
+    assert w["ci"] == pytest.approx((w["diff"] - half, w["diff"] + half))
+    assert (w["ci"][0] > 0) == (w["p"] < 0.05)  # the interval excludes 0 iff p < 0.05
     with pytest.raises(ValueError):
         welch([1.0], [2.0, 3.0])

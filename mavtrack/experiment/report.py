@@ -79,6 +79,7 @@ COMPARISONS: tuple[tuple[str, str], ...] = (
     ("meta-td3", "mt-td3"),  # the paper's claim: the meta step, against its control
     ("zero-shot", "mt-zero-shot"),
     ("meta-td3", "td3"),
+    ("mt-td3", "td3"),  # what pre-training on the training tasks gives without a meta step
     ("meta-td3", "ddpg"),
     ("td3", "ddpg"),
 )
@@ -225,22 +226,47 @@ def report(summary: dict[str, Any]) -> str:
         "windows)",
     )  # fmt: skip
     out += comparisons(tests, groups)
+    out += per_trial(tests, [a for a in arms if a != "pursuit"], groups)
     if heldout:
         out += _table(
             "Held-out motion families — average return on the evaluation seeds",
             heldout, [a for a in arms if any(k == (t, a) for t in heldout for k in groups)],
             groups, ev("mean_return"), None,
         )  # fmt: skip
+        out += comparisons(heldout, groups, "held-out families: ")
     return "\n".join(out)
 
 
-def comparisons(tasks: list[str], groups: dict[tuple[str, str], list[dict[str, Any]]]) -> list[str]:
-    """Welch's t-tests between arms on the final policy's mean evaluation return per trial."""
+def per_trial(
+    tasks: list[str], arms: list[str], groups: dict[tuple[str, str], list[dict[str, Any]]]
+) -> list[str]:
+    """The final policy's mean evaluation return of every trial (t0 / t1 / ...), per arm."""
+    arms = [a for a in arms if any((t, a) in groups for t in tasks)]
     lines = [
-        "### Arms compared — Welch's t-test on the per-trial evaluation return",
+        "### Per trial — mean evaluation return of each trial's final policy (t0 / t1 / …)",
         "",
-        "| task | comparison | difference | t | df | p | n |",
-        "|---|---|---|---|---|---|---|",
+        "| task | " + " | ".join(ARM_NAMES[a] for a in arms) + " |",
+        "|---|" + "---|" * len(arms),
+    ]
+    for task in tasks:
+        cells = []
+        for a in arms:
+            rs = sorted(groups.get((task, a), []), key=lambda r: r.get("trial", 0))
+            cells.append(" / ".join(f"{r['eval']['mean_return']:.1f}" for r in rs) or "–")
+        lines.append(f"| {task} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
+def comparisons(
+    tasks: list[str], groups: dict[tuple[str, str], list[dict[str, Any]]], title: str = ""
+) -> list[str]:
+    """Welch's t-tests between arms on the final policy's mean evaluation return per trial,
+    with the difference's 95 % confidence interval."""
+    lines = [
+        f"### Arms compared — {title}Welch's t-test on the per-trial evaluation return",
+        "",
+        "| task | comparison | difference | 95 % CI | t | df | p | n |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for task in tasks:
         for a, b in COMPARISONS:
@@ -251,6 +277,7 @@ def comparisons(tasks: list[str], groups: dict[tuple[str, str], list[dict[str, A
             w = welch(xa, xb)
             lines.append(
                 f"| {task} | {ARM_NAMES[a]} − {ARM_NAMES[b]} | {w['diff']:+.1f} | "
-                f"{w['t']:.2f} | {w['df']:.1f} | {w['p']:.3f} | {w['n'][0]} vs {w['n'][1]} |"
+                f"[{w['ci'][0]:+.1f}, {w['ci'][1]:+.1f}] | {w['t']:.2f} | {w['df']:.1f} | "
+                f"{w['p']:.3f} | {w['n'][0]} vs {w['n'][1]} |"
             )
     return [*lines, ""]
