@@ -578,6 +578,19 @@ def flood_main(args: argparse.Namespace) -> int:
     return 0
 
 
+def _numbers(
+    p: argparse.ArgumentParser, flag: str, text: str, high: float, unit: str = ""
+) -> list[float]:
+    """A comma-separated list of numbers in (0, high], or the parser's error."""
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        p.error(f"{flag} must be numbers, got {text!r}")
+    if not values or not all(0 < v <= high for v in values):
+        p.error(f"{flag} must be in (0, {high:g}]{' ' + unit if unit else ''}")
+    return values
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(
         description="Decision latency, stream jitter and missed stream deadlines of "
@@ -622,12 +635,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args = p.parse_args(argv)
     args.argv = argv
     if args.flood is not None:
-        try:
-            args.flood_rates = [float(r) for r in args.flood.split(",") if r.strip()]
-        except ValueError:
-            p.error(f"--flood must be numbers, got {args.flood!r}")
-        if not args.flood_rates or not all(0 < r <= 100_000 for r in args.flood_rates):
-            p.error("--flood rates must be in (0, 100000] datagrams/s")
+        args.flood_rates = _numbers(p, "--flood", args.flood, 100_000, "datagrams/s")
         args.flood_kind_list = [k.strip() for k in args.flood_kinds.split(",") if k.strip()]
         bad = [k for k in args.flood_kind_list if k not in ("random", "framed", "mixed")]
         if bad or not args.flood_kind_list:
@@ -637,12 +645,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.quick:
         for k, v in QUICK.items():
             setattr(args, k, v)
-    try:
-        args.speedup_list = [float(s) for s in args.speedups.split(",") if s.strip()]
-    except ValueError:
-        p.error(f"--speedups must be numbers, got {args.speedups!r}")
-    if not args.speedup_list or not all(0 < k <= 100 for k in args.speedup_list):
-        p.error("--speedups must be in (0, 100]")
+    args.speedup_list = _numbers(p, "--speedups", args.speedups, 100)
     args.policy_list = [s.strip() for s in args.policies.split(",") if s.strip()]
     if not args.policy_list:
         p.error("--policies must name at least one policy")

@@ -23,7 +23,7 @@ import torch
 
 from mavtrack.learn.buffers import MultiTaskReplayBuffer, ReplayBatch
 from mavtrack.learn.config import MetaTD3Config, TD3Config
-from mavtrack.learn.nets import ACT_DIM, Actor, Critic, EnsembleMLP
+from mavtrack.learn.nets import Actor, Critic, EnsembleMLP
 from mavtrack.learn.td3 import TD3, check_shapes, reset_adam
 
 
@@ -178,15 +178,11 @@ class MultiTaskTD3(TD3):
     def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
         """Actions ``[n_tasks, 2]`` of the one actor for one observation per task."""
         s = torch.as_tensor(np.asarray(obs, dtype=np.float32)).view(1, self.n_tasks, -1)
-        with torch.no_grad():
-            a = self.actor(s).view(self.n_tasks, ACT_DIM)
-        if explore and self.config.exploration_noise > 0:
-            eps = torch.randn(a.shape, generator=self.generator)
-            a = (a + self.config.exploration_noise * eps).clamp_(-1.0, 1.0)
-        return a.numpy()
+        return self._actions(s, explore)
 
-    def random_actions(self) -> np.ndarray:
-        return (torch.rand(self.n_tasks, ACT_DIM, generator=self.generator) * 2 - 1).numpy()
+    def random_actions(self, rows: int | None = None) -> np.ndarray:
+        """Uniform actions ``[n_tasks, 2]`` for the warm-up."""
+        return super().random_actions(self.n_tasks if rows is None else rows)
 
     def train_step(self, buffer: MultiTaskReplayBuffer) -> None:
         """Line 13 for every task, then one update on the union ``[1, n x N, ...]``."""

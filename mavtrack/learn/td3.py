@@ -192,16 +192,22 @@ class TD3:
     def act(self, obs: np.ndarray, explore: bool = True) -> np.ndarray:
         """Actions ``[E, 2]`` in [-1, 1] for one observation per agent ``[E, 6]``."""
         s = torch.as_tensor(np.asarray(obs, dtype=np.float32)).view(self.agents, 1, -1)
+        return self._actions(s, explore)
+
+    def _actions(self, s: torch.Tensor, explore: bool) -> np.ndarray:
+        """pi_phi(s) + clipped exploration noise for states ``[E, B, 6]``, as ``[E * B, 2]``."""
         with torch.no_grad():
-            a = self.actor(s).view(self.agents, ACT_DIM)
+            a = self.actor(s).view(-1, ACT_DIM)
         if explore and self.config.exploration_noise > 0:
             eps = torch.randn(a.shape, generator=self.generator)
             a = (a + self.config.exploration_noise * eps).clamp_(-1.0, 1.0)
         return a.numpy()
 
-    def random_actions(self) -> np.ndarray:
-        """Uniform actions ``[E, 2]`` for the warm-up, from the agent's generator."""
-        return (torch.rand(self.agents, ACT_DIM, generator=self.generator) * 2 - 1).numpy()
+    def random_actions(self, rows: int | None = None) -> np.ndarray:
+        """Uniform actions ``[rows, 2]`` (default one per agent) for the warm-up, from the
+        agent's generator."""
+        n = self.agents if rows is None else rows
+        return (torch.rand(n, ACT_DIM, generator=self.generator) * 2 - 1).numpy()
 
     # ---- Table 1 lines 13-20 ---------------------------------------------------------------
     def update(self, batch: ReplayBatch) -> None:
